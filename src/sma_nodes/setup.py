@@ -1,0 +1,36 @@
+"""ament_python package: `colcon build` installs the node executables into lib/sma_nodes so
+that `ros2 run sma_nodes <exe>` finds them; `pip install -e` puts them on a virtualenv's PATH."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "sma_nodes"
+NODES = {
+    "plant": "sma_nodes.nodes.plant:main",
+    "controller": "sma_nodes.nodes.controller:main",
+    "reference": "sma_nodes.nodes.reference:main",
+    "recorder": "sma_nodes.nodes.recorder:main",
+    "replay": "sma_nodes.nodes.replay:main",
+    "optimiser": "sma_nodes.nodes.optimiser:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    python_requires=">=3.10",
+    install_requires=["numpy", "scipy", "mcap", "pyyaml"],
+    extras_require={"fast": ["numba"], "plots": ["matplotlib"]},
+    zip_safe=True,
+    maintainer="sma_nodes developers",
+    maintainer_email="sma-nodes@example.invalid",
+    description="ROS 2 virtual actuator rig for an SMA wire: plant, PID, reference, optimiser.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [f"{name} = {target}" for name, target in NODES.items()]
+        + ["sma-rig = sma_nodes.cli:main"],
+    },
+)

@@ -1,0 +1,37 @@
+"""The numerical core: model, controller, references, schedules, costs and optimiser.
+
+Pure Python on numpy/scipy (numba compiles the run loop when it is installed); nothing here
+imports ROS, so the core runs, and is tested, without a ROS installation.
+"""
+
+from sma_nodes.core.costs import COSTS, CostAccumulator, Costs, compute_costs
+from sma_nodes.core.model import Pid, Plant, Preisach
+from sma_nodes.core.params import CurrentLimits, FodSurface, Gains, Wire
+from sma_nodes.core.reference import Reference, SquareWave, Step, reference_from_dict
+from sma_nodes.core.schedule import SCHEMES, Scheme
+from sma_nodes.core.simulate import RunConfig, RunResult, Trajectory, run_cost, simulate
+
+__all__ = [
+    "COSTS",
+    "SCHEMES",
+    "CostAccumulator",
+    "Costs",
+    "CurrentLimits",
+    "FodSurface",
+    "Gains",
+    "Pid",
+    "Plant",
+    "Preisach",
+    "Reference",
+    "RunConfig",
+    "RunResult",
+    "Scheme",
+    "SquareWave",
+    "Step",
+    "Trajectory",
+    "Wire",
+    "compute_costs",
+    "reference_from_dict",
+    "run_cost",
+    "simulate",
+]

@@ -1,0 +1,107 @@
+"""Tracking costs J1, J2, J3 and their normalized errors (eq. 6.2-6.8).
+
+One implementation, fed in chunks: the in-process run streams its chunks into it, and the
+offline evaluation of a bag feeds it the recorded arrays in one go.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from sma_nodes.core.reference import Reference
+from sma_nodes.errors import SmaError
+
+DELTA_Y_D = 7.4  # desired travel Δy_d of J3, mm (2 % strain)
+COSTS = ("j1", "j2", "j3")
+
+
+@dataclass(frozen=True)
+class Costs:
+    """The three costs and their normalized errors; None where undefined (J2, J3 of a step)."""
+
+    j1: float
+    j1_normalized: float
+    j2: float | None
+    j2_normalized: float | None
+    j3: float | None
+    j3_normalized: float | None
+
+    def value(self, name: str, normalized: bool = False) -> float:
+        result = getattr(self, f"{name}_normalized" if normalized else name)
+        if result is None:
+            raise SmaError(f"cost {name!r} is undefined for this reference (a step has no "
+                           "switch times)")
+        return result
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class CostAccumulator:
+    """Accumulates ∫(r-y)² dt, ∫r² dt (trapezoid on the step grid) and the contraction at the
+    reference's switch times, over samples given in time order, in any number of chunks."""
+
+    def __init__(self, reference: Reference, travel: float = DELTA_Y_D) -> None:
+        self.reference = reference
+        self.travel = travel
+        switches = reference.switch_times_ns()
+        self._switches = switches[1:] if reference.targets() is not None else switches[:0]
+        self._switch_y = np.full(len(self._switches), np.nan)
+        self._last: tuple[int, float, float] | None = None
+        self._error_integral = 0.0
+        self._energy = 0.0
+        self.samples = 0
+
+    def feed(self, t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> None:
+        """Add samples (not repeating any already fed)."""
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        r = np.asarray(r, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if not len(t_ns):
+            return
+        if self._last is not None:
+            t_ns = np.concatenate([[self._last[0]], t_ns])
+            r = np.concatenate([[self._last[1]], r])
+            y = np.concatenate([[self._last[2]], y])
+        if np.any(np.diff(t_ns) <= 0):
+            raise SmaError("cost samples are not in strictly increasing time order")
+        dt = np.diff(t_ns) * 1e-9
+        error2 = (r - y) ** 2
+        self._error_integral += float(np.sum(0.5 * (error2[1:] + error2[:-1]) * dt))
+        r2 = r * r
+        self._energy += float(np.sum(0.5 * (r2[1:] + r2[:-1]) * dt))
+        if len(self._switches):
+            index = np.searchsorted(t_ns, self._switches)
+            hit = (index < len(t_ns)) & (t_ns[np.minimum(index, len(t_ns) - 1)] == self._switches)
+            self._switch_y[hit] = y[index[hit]]
+        self.samples += len(t_ns) - (self._last is not None)
+        self._last = (int(t_ns[-1]), float(r[-1]), float(y[-1]))
+
+    def result(self) -> Costs:
+        """The costs of everything fed so far; J2/J3 need every switch time to be sampled."""
+        if self._energy <= 0.0:
+            raise SmaError("cannot normalise J1: the reference has no energy over the samples")
+        j1 = self._error_integral
+        targets = self.reference.targets()
+        if targets is None:
+            return Costs(j1, j1 / self._energy, None, None, None, None)
+        if np.isnan(self._switch_y).any():
+            missing = self._switches[np.isnan(self._switch_y)]
+            raise SmaError(f"no sample at {len(missing)} switch time(s), first at "
+                           f"{missing[0] * 1e-9:.9f} s: the run is incomplete")
+        j2 = float(np.sum((self._switch_y - targets) ** 2))
+        j2n = j2 / float(np.sum(targets ** 2))
+        travel = np.abs(np.diff(self._switch_y))
+        j3 = float(np.sum((travel - self.travel) ** 2))
+        j3n = j3 / (len(travel) * self.travel ** 2)
+        return Costs(j1, j1 / self._energy, j2, j2n, j3, j3n)
+
+
+def compute_costs(reference: Reference, t_ns: np.ndarray, r: np.ndarray,
+                  y: np.ndarray) -> Costs:
+    """Costs of a whole recorded or simulated trajectory."""
+    accumulator = CostAccumulator(reference)
+    accumulator.feed(t_ns, r, y)
+    return accumulator.result()

@@ -1,0 +1,236 @@
+"""The model's one implementation: Preisach update, heating step, PID step and the run loop.
+
+Written in the subset of Python that numba compiles; without numba (or with
+``NUMBA_DISABLE_JIT=1``) the very same functions run interpreted. Nodes call the single-step
+functions, ``simulate`` calls ``run_steps``, which calls the same single-step functions: there is
+no second copy of the model that could drift.
+
+State lives in small numpy arrays so that it can be mutated in place from compiled code:
+
+* Preisach staircase ``stairs[k]``: corner (alpha, beta) of Appendix B.2, its two exponentials of
+  eq. 5.4, F at the corner, and the running sum of the output contributions up to it;
+  ``meta[0]`` = corner count. The output is ``cum[n-1] + y_base``, so an update costs one or two
+  exponentials instead of the sum over every corner that B.2 recomputes.
+* ``plant``: ``[T (°C), y (mm)]``.
+* ``pid``: ``[integral, previous error, previous sample time (ns), has previous sample]``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+try:  # the compiler is optional: the package works, slowly, without it
+    if os.environ.get("SMA_NODES_NO_NUMBA"):
+        raise ImportError("numba disabled by SMA_NODES_NO_NUMBA")
+    from numba import njit
+
+    HAVE_NUMBA = os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
+except ImportError:  # pragma: no cover - exercised by a subprocess test
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        """Stand-in decorator: leave the function interpreted."""
+        if len(args) == 1 and callable(args[0]) and not kwargs:
+            return args[0]
+        return lambda function: function
+
+# Indices into FodSurface.packed()
+(FOD_X2, FOD_X3, FOD_X4, FOD_X5, FOD_UMIN, FOD_UMAX, FOD_YBASE, FOD_YSAT, FOD_C1,
+ FOD_EMIN) = range(10)
+# Indices into Wire.packed()
+(W_HA, W_RHOV, W_C0, W_H, W_AS, W_AF, W_MS, W_MF, W_TAMB, W_RA, W_RM, W_YMAX) = range(12)
+
+# Columns of the staircase array
+ALPHA, BETA, EXP_ALPHA, EXP_BETA, FVAL, CUM = range(6)
+STAIR_COLUMNS = 6
+
+LN100 = math.log(100.0)
+NS = 1e-9  # seconds per nanosecond
+
+
+@njit(cache=True, inline="always")
+def fod_from_exp(e_alpha, e_beta, p):
+    """F of eq. 5.4 from e_alpha = exp(-x2 (alpha + x3)) and e_beta = exp(-x4 (beta + x5))."""
+    return p[FOD_C1] * (p[FOD_EMIN] - e_beta) / ((1.0 + e_alpha) * (1.0 + e_beta)) + p[FOD_YBASE]
+
+
+@njit(cache=True)
+def fod(alpha, beta, p):
+    """F(alpha, beta) of eq. 5.4: output after rising to alpha from negative saturation and
+    falling to beta."""
+    return fod_from_exp(math.exp(-p[FOD_X2] * (alpha + p[FOD_X3])),
+                        math.exp(-p[FOD_X4] * (beta + p[FOD_X5])), p)
+
+
+@njit(cache=True, inline="always")
+def _set_corner(stairs, k, alpha, beta, e_alpha, e_beta, value, total):
+    stairs[k, ALPHA] = alpha
+    stairs[k, BETA] = beta
+    stairs[k, EXP_ALPHA] = e_alpha
+    stairs[k, EXP_BETA] = e_beta
+    stairs[k, FVAL] = value
+    stairs[k, CUM] = total
+
+
+@njit(cache=True, inline="always")
+def _saturate(p, stairs, meta, top):
+    """Two-corner staircase [(u_max, u_min), (u_max or u_min, same)]; return the output."""
+    e_max = math.exp(-p[FOD_X2] * (p[FOD_UMAX] + p[FOD_X3]))
+    e_min_beta = math.exp(-p[FOD_X4] * (p[FOD_UMIN] + p[FOD_X5]))
+    _set_corner(stairs, 0, p[FOD_UMAX], p[FOD_UMIN], e_max, e_min_beta, p[FOD_YBASE], 0.0)
+    if top:
+        _set_corner(stairs, 1, p[FOD_UMAX], p[FOD_UMAX], e_max,
+                    math.exp(-p[FOD_X4] * (p[FOD_UMAX] + p[FOD_X5])), p[FOD_YSAT],
+                    p[FOD_YSAT] - p[FOD_YBASE])
+    else:
+        _set_corner(stairs, 1, p[FOD_UMIN], p[FOD_UMIN],
+                    math.exp(-p[FOD_X2] * (p[FOD_UMIN] + p[FOD_X3])), e_min_beta,
+                    p[FOD_YBASE], 0.0)
+    meta[0] = 2
+    return stairs[1, CUM] + p[FOD_YBASE]
+
+
+@njit(cache=True)
+def preisach_reset(p, stairs, meta):
+    """Negative saturation (full martensite): staircase [(u_max, u_min), (u_min, u_min)]."""
+    return _saturate(p, stairs, meta, False)
+
+
+@njit(cache=True, inline="always")
+def preisach_update(u, p, stairs, meta):
+    """Feed input ``u`` (°C above ambient) to the reduced memory sequence; return y (mm).
+
+    Follows Appendix B.2. The caller guarantees room for two more corners
+    (``meta[0] + 2 <= len(stairs)``).
+    """
+    n = meta[0]
+    last = stairs[n - 1, ALPHA]  # the last corner is always (u_last, u_last)
+    if u == last:
+        return stairs[n - 1, CUM] + p[FOD_YBASE]
+    if u >= p[FOD_UMAX]:  # positive saturation: [(u_max, u_min), (u_max, u_max)]
+        return _saturate(p, stairs, meta, True)
+    if u <= p[FOD_UMIN]:
+        return _saturate(p, stairs, meta, False)
+    e_beta_u = math.exp(-p[FOD_X4] * (u + p[FOD_X5]))
+    cut = n - 1
+    if u > last:  # increase: cut after the last corner with alpha > u; add (u, beta_cut)
+        while stairs[cut, ALPHA] <= u:
+            cut -= 1
+        e_alpha_u = math.exp(-p[FOD_X2] * (u + p[FOD_X3]))
+        a1 = u
+        b1 = stairs[cut, BETA]
+        ea1 = e_alpha_u
+        eb1 = stairs[cut, EXP_BETA]
+    else:  # decrease: cut after the last corner with beta < u; add (alpha_cut, u)
+        while stairs[cut, BETA] >= u:
+            cut -= 1
+        a1 = stairs[cut, ALPHA]
+        b1 = u
+        ea1 = stairs[cut, EXP_ALPHA]
+        eb1 = e_beta_u
+        e_alpha_u = math.nan  # the diagonal corner's own F is never needed after a decrease
+    f1 = fod_from_exp(ea1, eb1, p)
+    s1 = stairs[cut, CUM]
+    if stairs[cut, BETA] != b1:
+        s1 += f1 - stairs[cut, FVAL]
+    _set_corner(stairs, cut + 1, a1, b1, ea1, eb1, f1, s1)
+    s2 = s1
+    f2 = f1
+    if b1 != u:  # only an increase makes the last pair contribute: F(u, u) - F(u, beta_cut)
+        f2 = fod_from_exp(e_alpha_u, e_beta_u, p)
+        s2 = s1 + f2 - f1
+    _set_corner(stairs, cut + 2, u, u, e_alpha_u, e_beta_u, f2, s2)
+    meta[0] = cut + 3
+    return s2 + p[FOD_YBASE]
+
+
+@njit(cache=True, inline="always")
+def heat_rate(temperature, current, resistance, heating, w):
+    """dT/dt of eq. 5.2 with the heat capacity windows of eq. 5.7 (heating, i > 0) and
+    eq. 5.8 (cooling, M_f <= T <= M_s; B.1's test M_s <= T <= M_f is never true)."""
+    cp = w[W_C0]
+    if heating:
+        lo = w[W_AS]
+        hi = w[W_AF]
+    else:
+        lo = w[W_MF]
+        hi = w[W_MS]
+    if lo <= temperature <= hi:
+        width = abs(hi - lo)
+        cp += (w[W_H] * (LN100 / width)
+               * math.exp(-2.0 * (LN100 / width) * abs(temperature - 0.5 * (lo + hi))))
+    return ((resistance * current * current - w[W_HA] * (temperature - w[W_TAMB]))
+            / (w[W_RHOV] * cp))
+
+
+@njit(cache=True, inline="always")
+def plant_step(current, dt, rk4, w, p, plant, stairs, meta):
+    """Advance the wire by ``dt`` seconds with ``current`` (A) held; return the new y (mm).
+
+    Resistance by phase fraction (eq. 5.5-5.6) from the latest contraction, divided by y_max
+    (B.1 divides by u_max - u_min instead). The Preisach model is fed once, after the step.
+    """
+    temperature = plant[0]
+    fraction = plant[1] / w[W_YMAX]
+    resistance = fraction * w[W_RA] + (1.0 - fraction) * w[W_RM]
+    heating = current > 0.0
+    if rk4:
+        k1 = heat_rate(temperature, current, resistance, heating, w)
+        k2 = heat_rate(temperature + 0.5 * dt * k1, current, resistance, heating, w)
+        k3 = heat_rate(temperature + 0.5 * dt * k2, current, resistance, heating, w)
+        k4 = heat_rate(temperature + dt * k3, current, resistance, heating, w)
+        temperature += dt * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
+    else:
+        temperature += dt * heat_rate(temperature, current, resistance, heating, w)
+    y = preisach_update(temperature - w[W_TAMB], p, stairs, meta)
+    plant[0] = temperature
+    plant[1] = y
+    return y
+
+
+@njit(cache=True, inline="always")
+def pid_step(reference, contraction, t_ns, gains, limits, pid):
+    """One controller sample at time ``t_ns`` (ns, as a float): return the current (A) to hold
+    until the next sample.
+
+    Trapezoid integral, backward-difference derivative over the last sample interval (the
+    first sample has no derivative: e_{-1} = e_0), output clamped to the limits; while the
+    reference is 0 the current is 0 and the integral is reset (Appendix B.1).
+    """
+    error = reference - contraction
+    derivative = 0.0
+    if pid[3] != 0.0:
+        dt = (t_ns - pid[2]) * NS
+        pid[0] += 0.5 * (pid[1] + error) * dt
+        derivative = (error - pid[1]) / dt
+    pid[1] = error
+    pid[2] = t_ns
+    pid[3] = 1.0
+    if reference == 0.0:
+        pid[0] = 0.0
+        return 0.0
+    current = gains[1] * pid[0] + gains[0] * error + gains[2] * derivative
+    return min(max(current, limits[0]), limits[1])
+
+
+@njit(cache=True)
+def run_steps(t_ns, reference, rk4, gains, limits, w, p, plant, pid, stairs, meta,
+              y_out, temp_out, current_out):
+    """Closed loop over samples 0..m-1 of a chunk: controller at sample j, then the plant to
+    sample j+1. ``t_ns`` has m+1 entries. Writes current_out[j], y_out[j+1], temp_out[j+1].
+
+    Returns the number of steps done: fewer than m only when the staircase needs more room
+    (the caller grows it and calls again from there).
+    """
+    m = len(t_ns) - 1
+    capacity = len(stairs)
+    for j in range(m):
+        if meta[0] + 2 > capacity:
+            return j
+        current = pid_step(reference[j], plant[1], float(t_ns[j]), gains, limits, pid)
+        current_out[j] = current
+        dt = (t_ns[j + 1] - t_ns[j]) * NS
+        y_out[j + 1] = plant_step(current, dt, rk4[j] != 0, w, p, plant, stairs, meta)
+        temp_out[j + 1] = plant[0]
+    return m

@@ -1,0 +1,148 @@
+"""Object wrappers over the kernel's state arrays: the Preisach simulator, the wire (plant) and
+the PID controller. Nodes and tests use these; the fast run loop uses the same arrays."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sma_nodes.core import kernel
+from sma_nodes.core.params import CurrentLimits, FodSurface, Gains, Wire
+from sma_nodes.errors import ParameterError
+
+MAX_CORNERS = 1 << 22  # a staircase this long means a pathological input; refuse to grow on
+
+
+class Preisach:
+    """Preisach hysteresis on the FOD surface, kept as the reduced memory sequence."""
+
+    def __init__(self, surface: FodSurface | None = None, capacity: int = 64) -> None:
+        self.surface = surface or FodSurface()
+        self.packed = self.surface.packed()
+        self.stairs = np.empty((capacity, kernel.STAIR_COLUMNS))
+        self.meta = np.zeros(1, dtype=np.int64)
+        self.output = 0.0
+        self.reset()
+
+    def reset(self) -> float:
+        """Back to negative saturation (full martensite)."""
+        self.output = kernel.preisach_reset(self.packed, self.stairs, self.meta)
+        return self.output
+
+    def grow(self) -> None:
+        """Double the staircase capacity (the kernel asks for it by stopping early)."""
+        size = 2 * len(self.stairs)
+        if size > MAX_CORNERS:
+            raise ParameterError("Preisach.capacity", size, "the reduced memory sequence "
+                                 f"would exceed {MAX_CORNERS} corners")
+        grown = np.empty((size, kernel.STAIR_COLUMNS))
+        grown[: len(self.stairs)] = self.stairs
+        self.stairs = grown
+
+    def ensure_room(self) -> None:
+        if self.meta[0] + 2 > len(self.stairs):
+            self.grow()
+
+    def update(self, u: float) -> float:
+        """Feed one input value (°C above ambient); return the output (mm)."""
+        u = float(u)
+        if math.isnan(u):
+            raise ParameterError("Preisach input", u, "must not be NaN")
+        self.ensure_room()
+        self.output = kernel.preisach_update(u, self.packed, self.stairs, self.meta)
+        return self.output
+
+    def corners(self) -> list[tuple[float, float]]:
+        """The staircase (alpha_k, beta_k) of Appendix B.2."""
+        n = int(self.meta[0])
+        return list(zip(self.stairs[:n, kernel.ALPHA].tolist(),
+                        self.stairs[:n, kernel.BETA].tolist()))
+
+    def memory(self) -> list[float]:
+        """The reduced memory sequence without the saturation corner: the alternating input
+        extrema that still affect the output, ending with the current input (Table 2.1)."""
+        corners = self.corners()
+        sequence: list[float] = []
+        for previous, corner in zip(corners, corners[1:]):
+            value = corner[0] if corner[0] != previous[0] else corner[1]
+            if not sequence or sequence[-1] != value:
+                sequence.append(value)
+        return sequence
+
+
+class Plant:
+    """The SMA wire under constant load: current in, temperature and contraction out."""
+
+    def __init__(self, wire: Wire | None = None, surface: FodSurface | None = None) -> None:
+        self.wire = wire or Wire()
+        self.packed = self.wire.packed()
+        self.preisach = Preisach(surface)
+        self.state = np.zeros(2)
+        self.reset()
+
+    def reset(self) -> None:
+        """Ambient temperature, full martensite, no contraction."""
+        self.state[0] = self.wire.t_ambient
+        self.state[1] = self.preisach.reset()
+
+    @property
+    def temperature(self) -> float:
+        return float(self.state[0])
+
+    @property
+    def contraction(self) -> float:
+        return float(self.state[1])
+
+    def step(self, current: float, dt: float, rk4: bool = False) -> float:
+        """Hold ``current`` (A) for ``dt`` (s); return the new contraction (mm)."""
+        if not math.isfinite(current) or current < 0.0:
+            raise ParameterError("current", current, "must be finite and >= 0 A")
+        if not math.isfinite(dt) or dt <= 0.0:
+            raise ParameterError("dt", dt, "must be finite and > 0 s")
+        self.preisach.ensure_room()
+        p = self.preisach
+        return kernel.plant_step(float(current), float(dt), bool(rk4), self.packed,
+                                 p.packed, self.state, p.stairs, p.meta)
+
+
+class Pid:
+    """The PID controller of eq. 4.1 at the step grid (see ``kernel.pid_step``)."""
+
+    def __init__(self, gains: Gains, limits: CurrentLimits | None = None) -> None:
+        self.gains = gains
+        self.limits = limits or CurrentLimits()
+        self.state = np.zeros(4)
+
+    @property
+    def gains(self) -> Gains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: Gains) -> None:
+        """New gains take effect at the next sample; the integral is kept."""
+        self._gains = gains
+        self.packed_gains = gains.packed()
+
+    @property
+    def limits(self) -> CurrentLimits:
+        return self._limits
+
+    @limits.setter
+    def limits(self, limits: CurrentLimits) -> None:
+        self._limits = limits
+        self.packed_limits = limits.packed()
+
+    def reset(self) -> None:
+        self.state[:] = 0.0
+
+    def step(self, reference: float, contraction: float, t_ns: int) -> float:
+        """One sample at time ``t_ns`` (integer ns); return the current (A)."""
+        for name, value in (("reference", reference), ("contraction", contraction)):
+            if not math.isfinite(value):
+                raise ParameterError(name, value, "must be finite")
+        if self.state[3] and t_ns <= self.state[2]:
+            raise ParameterError("t_ns", t_ns, f"must be after the previous sample "
+                                 f"{int(self.state[2])} ns")
+        return kernel.pid_step(float(reference), float(contraction), float(t_ns),
+                               self.packed_gains, self.packed_limits, self.state)

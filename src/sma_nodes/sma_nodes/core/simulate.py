@@ -1,0 +1,141 @@
+"""Closed-loop runs in process: the reference, the PID controller and the wire, streamed in
+chunks so that a run of any length needs bounded memory."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sma_nodes.core import kernel
+from sma_nodes.core.costs import CostAccumulator, Costs
+from sma_nodes.core.model import Pid, Plant
+from sma_nodes.core.params import CurrentLimits, FodSurface, Gains, Wire
+from sma_nodes.core.reference import Reference
+from sma_nodes.core.schedule import CHUNK_STEPS, Scheme
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that determines a run."""
+
+    reference: Reference
+    gains: Gains
+    scheme: Scheme = field(default_factory=Scheme)
+    wire: Wire = field(default_factory=Wire)
+    surface: FodSurface = field(default_factory=FodSurface)
+    limits: CurrentLimits = field(default_factory=CurrentLimits)
+
+    def describe(self) -> dict:
+        """A JSON-able description (stored in bags as the run's configuration)."""
+        from dataclasses import asdict
+
+        return {"reference": self.reference.describe(), "gains": asdict(self.gains),
+                "scheme": self.scheme.describe(), "wire": asdict(self.wire),
+                "surface": asdict(self.surface), "limits": asdict(self.limits)}
+
+    def with_gains(self, gains: Gains) -> RunConfig:
+        from dataclasses import replace
+
+        return replace(self, gains=gains)
+
+
+@dataclass
+class Trajectory:
+    """Samples of a run: time (ns), reference, contraction (mm), temperature (°C), current (A).
+
+    ``current[k]`` is the controller's output at sample k, held until sample k+1.
+    """
+
+    t_ns: np.ndarray
+    reference: np.ndarray
+    contraction: np.ndarray
+    temperature: np.ndarray
+    current: np.ndarray
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.t_ns * 1e-9
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    @staticmethod
+    def concatenate(parts: list[Trajectory]) -> Trajectory:
+        return Trajectory(*(np.concatenate([getattr(p, name) for p in parts])
+                            for name in ("t_ns", "reference", "contraction", "temperature",
+                                         "current")))
+
+
+@dataclass
+class RunResult:
+    """Costs and timing of a run; the trajectory when it was asked for."""
+
+    costs: Costs
+    steps: int
+    sim_time_s: float
+    wall_time_s: float
+    trajectory: Trajectory | None = None
+
+    def summary(self) -> dict:
+        return {**self.costs.as_dict(), "steps": self.steps, "sim_time_s": self.sim_time_s,
+                "wall_time_s": self.wall_time_s}
+
+
+ChunkSink = Callable[[Trajectory], None]
+
+
+def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink | None = None,
+             chunk_steps: int = CHUNK_STEPS) -> RunResult:
+    """Run the closed loop over the whole reference; stream samples to ``sink`` in time order."""
+    start = time.perf_counter()
+    plant = Plant(config.wire, config.surface)
+    pid = Pid(config.gains, config.limits)
+    costs = CostAccumulator(config.reference)
+    kept: list[Trajectory] = []
+    steps = 0
+    last_t = 0
+
+    def emit(part: Trajectory) -> None:
+        costs.feed(part.t_ns, part.reference, part.contraction)
+        if keep_trajectory:
+            kept.append(part)
+        if sink is not None:
+            sink(part)
+
+    for t_ns, rk4 in config.scheme.chunks(config.reference, chunk_steps):
+        m = len(rk4)
+        r = config.reference.values(t_ns)
+        y = np.empty(m + 1)
+        temperature = np.empty(m + 1)
+        current = np.empty(m + 1)
+        y[0] = plant.contraction
+        temperature[0] = plant.temperature
+        done = 0
+        while done < m:
+            pre = plant.preisach
+            done += kernel.run_steps(t_ns[done:], r[done:], rk4[done:], pid.packed_gains,
+                                     pid.packed_limits, plant.packed, pre.packed, plant.state,
+                                     pid.state, pre.stairs, pre.meta, y[done:],
+                                     temperature[done:], current[done:])
+            if done < m:
+                pre.grow()
+        emit(Trajectory(t_ns[:m], r[:m], y[:m], temperature[:m], current[:m]))
+        steps += m
+        last_t = int(t_ns[-1])
+    # the controller also answers the last sample, so every signal has N+1 samples
+    r_last = float(config.reference.values(last_t))
+    i_last = pid.step(r_last, plant.contraction, last_t)
+    emit(Trajectory(np.array([last_t], dtype=np.int64), np.array([r_last]),
+                    np.array([plant.contraction]), np.array([plant.temperature]),
+                    np.array([i_last])))
+    return RunResult(costs=costs.result(), steps=steps, sim_time_s=last_t * 1e-9,
+                     wall_time_s=time.perf_counter() - start,
+                     trajectory=Trajectory.concatenate(kept) if keep_trajectory else None)
+
+
+def run_cost(config: RunConfig, cost: str, normalized: bool = False) -> float:
+    """The cost of one run (what the optimiser minimises)."""
+    return simulate(config).costs.value(cost, normalized)

@@ -1,0 +1,23 @@
+"""The package's exceptions: one base class, and messages that quote the bad value."""
+
+
+class SmaError(Exception):
+    """Base class of every error this package raises on purpose."""
+
+
+class ParameterError(SmaError, ValueError):
+    """A parameter (model field, gain, CLI option, ROS parameter) has an invalid value."""
+
+    def __init__(self, field: str, value: object, reason: str) -> None:
+        self.field = field
+        self.value = value
+        self.reason = reason
+        super().__init__(f"{field} = {value!r}: {reason}")
+
+
+class BagError(SmaError):
+    """A bag is missing, truncated, corrupt, not MCAP, or lacks a topic that is needed."""
+
+
+class PeerTimeout(SmaError):
+    """A peer node did not answer in time (missing, crashed or stuck)."""

@@ -1,0 +1,56 @@
+"""The rig's topics, message types and QoS, defined once (ROS-free, so that the bag module and
+the nodes share them).
+
+Every rig topic is relative (``reference``, ``current``, ...) so a whole rig runs under a
+namespace. QoS is reliable, volatile, keep-last with a deep queue: lockstep runs must lose no
+sample, and a replay at full speed must not overrun a subscriber; the depth only bounds memory.
+"""
+
+from __future__ import annotations
+
+FLOAT64 = "std_msgs/msg/Float64"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+STATUS_TYPE = "std_msgs/msg/String"
+
+REFERENCE = "reference"  # mm, reference generator -> controller
+CURRENT = "current"  # A, controller -> plant
+CONTRACTION = "contraction"  # mm, plant -> controller
+TEMPERATURE = "temperature"  # °C, plant
+CLOCK = "/clock"  # sim time, published by the plant in lockstep mode
+STATUS = "status"  # JSON run status of the plant (transient local, depth 1)
+
+SIGNALS = {REFERENCE: FLOAT64, CURRENT: FLOAT64, CONTRACTION: FLOAT64, TEMPERATURE: FLOAT64}
+RECORDED = {CLOCK: CLOCK_TYPE, **SIGNALS}
+
+# QoS of the rig's data topics (and of /clock): the single definition, used by every node and
+# written into bags as the offered QoS profile.
+DATA_QOS = {"history": "keep_last", "depth": 1000, "reliability": "reliable",
+            "durability": "volatile"}
+STATUS_QOS = {"history": "keep_last", "depth": 1, "reliability": "reliable",
+              "durability": "transient_local"}
+
+MSG_DEFINITIONS = {
+    FLOAT64: "float64 data\n",
+    CLOCK_TYPE: ("builtin_interfaces/Time clock\n"
+                 "================================================================================\n"
+                 "MSG: builtin_interfaces/Time\n"
+                 "int32 sec\n"
+                 "uint32 nanosec\n"),
+}
+
+
+def qos_yaml(profile: dict) -> str:
+    """rosbag2's ``offered_qos_profiles`` channel metadata (a YAML list of one profile)."""
+    infinite = "\n    sec: 2147483647\n    nsec: 4294967295"
+    return (f"- history: {profile['history']}\n  depth: {profile['depth']}\n"
+            f"  reliability: {profile['reliability']}\n  durability: {profile['durability']}\n"
+            f"  deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: automatic\n"
+            f"  liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false\n")
+
+
+def resolve(namespace: str, topic: str) -> str:
+    """Fully qualified name of a rig topic under ``namespace`` (absolute names unchanged)."""
+    if topic.startswith("/"):
+        return topic
+    namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{namespace}/{topic}"

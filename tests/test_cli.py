@@ -1,0 +1,56 @@
+"""The ``sma-rig`` command as a user runs it."""
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+SMA_RIG = shutil.which("sma-rig") or f"{sys.executable} -m sma_nodes.cli"
+
+
+def sma_rig(*args, check=True):
+    command = SMA_RIG.split() + list(args)
+    return subprocess.run(command, capture_output=True, text=True, timeout=120, check=check)
+
+
+def test_simulate_json_has_the_costs():
+    out = sma_rig("simulate", "--frequency", "0.25", "--cycles", "5", "--kp", "1.1477",
+                  "--ki", "0.4265", "--kd", "1.346", "--scheme", "v-fd", "--json")
+    data = json.loads(out.stdout)
+    for key in ("j1", "j1_normalized", "j2", "j2_normalized", "j3", "j3_normalized", "steps",
+                "sim_time_s", "wall_time_s"):
+        assert key in data
+    assert data["steps"] == 11_000 and data["sim_time_s"] == 20.0
+    assert data["j1_normalized"] == pytest.approx(0.7228, rel=0.02)  # Table 6.1
+
+
+def test_simulate_step_has_null_j2_j3():
+    data = json.loads(sma_rig("simulate", "--step", "--duration", "50", "--json").stdout)
+    assert data["j2"] is None and data["j3_normalized"] is None and data["steps"] == 5900
+
+
+def test_simulate_writes_the_trajectory_csv(tmp_path):
+    path = tmp_path / "run.csv"
+    sma_rig("simulate", "--scheme", "fd", "--dt", "0.002", "--frequency", "0.5",
+            "--cycles", "1", "--csv", str(path))
+    rows = list(csv.DictReader(path.open()))
+    assert list(rows[0]) == ["t", "r", "y", "T", "i"]
+    assert len(rows) == 1001 and float(rows[-1]["t"]) == 2.0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--kp", "-1"], "Gains.kp = -1.0"),
+    (["--frequency", "nan"], "SquareWave.frequency = nan"),
+    (["--frequency", "x"], "invalid float value"),
+    (["--dt", "0.01"], "--dt applies to the fixed schemes"),
+    (["--scheme", "ode45"], "invalid choice"),
+    (["--latent-heat", "-1"], "Wire.latent_heat = -1.0"),
+])
+def test_bad_arguments_give_one_line_and_status_2(args, message):
+    out = sma_rig("simulate", *args, check=False)
+    assert out.returncode == 2
+    assert message in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr

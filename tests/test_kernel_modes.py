@@ -1,0 +1,66 @@
+"""One implementation of the model: compiled and interpreted runs agree to 1e-12; the package
+works without numba; the numerical core imports nothing from ROS."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sma_nodes.core import kernel
+
+CORE = Path(__file__).resolve().parents[1] / "src" / "sma_nodes" / "sma_nodes" / "core"
+
+TRAJECTORY = """
+import json, sys
+from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, simulate, kernel
+out = {}
+for scheme in ("v-fd", "v-rkfd"):
+    config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346), Scheme(scheme))
+    trj = simulate(config, keep_trajectory=True).trajectory
+    out[scheme] = [trj.contraction.tolist(), trj.temperature.tolist(), trj.current.tolist()]
+out["compiled"] = kernel.HAVE_NUMBA and hasattr(kernel.run_steps, "signatures")
+json.dump(out, sys.stdout)
+"""
+
+
+def run_python(code, **env):
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            env={**os.environ, **env}, timeout=300, check=True)
+    return json.loads(result.stdout)
+
+
+@pytest.mark.skipif(not kernel.HAVE_NUMBA, reason="numba is not installed")
+def test_compiled_and_interpreted_runs_agree():
+    compiled = run_python(TRAJECTORY)
+    interpreted = run_python(TRAJECTORY, NUMBA_DISABLE_JIT="1")
+    assert compiled.pop("compiled") is True and interpreted.pop("compiled") is False
+    for scheme in compiled:
+        for a, b in zip(compiled[scheme], interpreted[scheme]):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_package_works_without_numba():
+    code = ("import sys; sys.modules['numba'] = None\n" + TRAJECTORY)
+    result = run_python(code)
+    assert result.pop("compiled") is False
+    assert len(result["v-fd"][0]) == 2 * 2 * 1100 + 1
+
+
+def test_core_imports_without_ros():
+    code = ("import sys, json\n"
+            "for name in ('rclpy', 'std_msgs', 'rosgraph_msgs', 'std_srvs'):\n"
+            "    sys.modules[name] = None\n"
+            "import sma_nodes.core, sma_nodes.bag, sma_nodes.cli\n"
+            "json.dump(sorted(m for m in sys.modules if m.startswith('rcl')), sys.stdout)")
+    assert run_python(code) == []
+
+
+def test_no_ros_import_anywhere_in_the_core():
+    for path in CORE.rglob("*.py"):
+        text = path.read_text()
+        for name in ("rclpy", "std_msgs", "rosgraph_msgs", "std_srvs"):
+            assert f"import {name}" not in text and f"from {name}" not in text, path
