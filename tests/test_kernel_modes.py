@@ -55,7 +55,8 @@ def test_core_imports_without_ros():
             "for name in ('rclpy', 'std_msgs', 'rosgraph_msgs', 'std_srvs'):\n"
             "    sys.modules[name] = None\n"
             "import sma_nodes.core, sma_nodes.bag, sma_nodes.cli\n"
-            "json.dump(sorted(m for m, v in sys.modules.items() if v and m.startswith('rcl')), sys.stdout)")
+            "loaded = [m for m, v in sys.modules.items() if v and m.startswith('rcl')]\n"
+            "json.dump(sorted(loaded), sys.stdout)")
     assert run_python(code) == []
 
 

@@ -2,8 +2,9 @@
 the nodes share them).
 
 Every rig topic is relative (``reference``, ``current``, ...) so a whole rig runs under a
-namespace. QoS is reliable, volatile, keep-last with a deep queue: lockstep runs must lose no
-sample, and a replay at full speed must not overrun a subscriber; the depth only bounds memory.
+namespace. QoS is reliable, volatile, keep-all: a lockstep run must lose no sample, and a slow
+subscriber (a recorder, a controller fed by a fast replay) must hold the publisher back rather
+than lose samples (keep-last would overwrite unacknowledged ones).
 """
 
 from __future__ import annotations

@@ -1,0 +1,195 @@
+"""What every rig node shares: QoS (built from the one definition in ``topics``), parameters
+declared with descriptors and validated by the core's dataclasses, a JSON status topic that
+reports the node's state and its matched endpoints, and a ``main`` that shuts down cleanly on
+SIGINT and SIGTERM with either executor."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+
+from sma_nodes import topics
+from sma_nodes.errors import SmaError
+
+
+def qos(profile: dict) -> QoSProfile:
+    """rclpy QoS from a profile of ``topics`` (the single definition)."""
+    history = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}
+    return QoSProfile(
+        history=history[profile["history"]], depth=profile["depth"],
+        reliability={"reliable": ReliabilityPolicy.RELIABLE,
+                     "best_effort": ReliabilityPolicy.BEST_EFFORT}[profile["reliability"]],
+        durability={"volatile": DurabilityPolicy.VOLATILE,
+                    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[profile["durability"]])
+
+
+DATA_QOS = qos(topics.DATA_QOS)
+STATUS_QOS = qos(topics.STATUS_QOS)
+
+
+def describe(description: str, low: float | None = None, high: float | None = None,
+             integer: bool = False, read_only: bool = False,
+             choices: Sequence[str] | None = None) -> ParameterDescriptor:
+    """A ParameterDescriptor with a description and, where given, a range."""
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if choices:
+        descriptor.additional_constraints = f"one of: {', '.join(choices)}"
+    if low is not None or high is not None:
+        if integer:
+            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                     step=1)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(low), to_value=float(high), step=0.0)]
+    return descriptor
+
+
+class RigNode(Node):
+    """A Node with validated parameters, warn-once logging and a status topic."""
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self._choices: dict[str, Sequence[str]] = {}
+        self._warned: set[str] = set()
+        self.state = "idle"
+        self.detail = ""
+        self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self._wake = self.create_timer(0.25, self._tick,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # -- parameters
+
+    def declare(self, name: str, default: Any, description: str, low: float | None = None,
+                high: float | None = None, choices: Sequence[str] | None = None,
+                read_only: bool = False) -> Any:
+        integer = isinstance(default, int) and not isinstance(default, bool)
+        if choices:
+            self._choices[name] = tuple(choices)
+        self.declare_parameter(name, default, describe(description, low, high, integer,
+                                                       read_only, choices))
+        return self.get_parameter(name).value
+
+    def param(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _check_parameters(self, parameters: list) -> SetParametersResult:
+        """Choices, then the node's cross-parameter check on the would-be values."""
+        values = {p.name: p.value for p in parameters}
+        for name, value in values.items():
+            if name in self._choices and value not in self._choices[name]:
+                return SetParametersResult(successful=False, reason=(
+                    f"{name} = {value!r}: must be one of {list(self._choices[name])}"))
+        try:
+            self.validate({**self.current_values(), **values})
+        except KeyError:  # still declaring: the node validates once everything is declared
+            pass
+        except (SmaError, ValueError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def current_values(self) -> dict:
+        return {name: param.value for name, param in self._parameters.items()}
+
+    def validate(self, values: dict) -> None:
+        """Raise ParameterError if this combination of parameter values is invalid."""
+
+    # -- status and logging
+
+    def warn_once(self, kind: str, message: str) -> None:
+        if kind not in self._warned:
+            self._warned.add(kind)
+            self.get_logger().warning(f"{message} (reported once)")
+
+    def set_state(self, state: str, detail: str = "", **extra: Any) -> None:
+        self.state, self.detail = state, detail
+        self.publish_status(**extra)
+
+    def publish_status(self, **extra: Any) -> None:
+        counts = {"publishers": {p.topic_name: p.get_subscription_count()
+                                 for p in self.publishers if p is not self.status_pub
+                                 and not p.topic_name.startswith("/rosout")
+                                 and not p.topic_name.startswith("/parameter_events")},
+                  "subscriptions": {s.topic_name: s.get_publisher_count()
+                                    for s in self.subscriptions
+                                    if not s.topic_name.startswith("/parameter_events")}}
+        self.status_pub.publish(String(data=json.dumps(
+            {"node": self.get_fully_qualified_name(), "state": self.state,
+             "detail": self.detail, **counts, **extra})))
+
+    def _tick(self) -> None:
+        """Wakes the executor regularly (so Python signal handlers run) and, while idle,
+        republishes the status with the current endpoint counts."""
+        if self.state != "running":
+            self.publish_status()
+        self.on_tick()
+
+    def on_tick(self) -> None:
+        """Periodic work of the subclass (watchdogs)."""
+
+
+def make_executor(kind: str, context=None):
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -> int:
+    """``main()`` of a node: init, spin until SIGINT/SIGTERM, destroy, shut down.
+
+    rclpy's own signal handlers are replaced by Python ones that complete a future: the events
+    executor otherwise ignores SIGTERM. The node's steady timer returns control to Python
+    regularly, so the handlers run even while the executor waits.
+    """
+    rclpy.init(args=args if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    stop = threading.Event()
+    try:
+        node = node_class()
+        executor = make_executor(node.declare(
+            "executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events "
+            "(EventsExecutor, faster)", choices=("single", "events"), read_only=True))
+        executor.add_node(node)
+        done = rclpy.task.Future()
+
+        def on_signal(signum: int, _frame: object) -> None:
+            stop.set()
+            done.set_result(signum)
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        while not done.done() and rclpy.ok():
+            # with no timeout the events executor never returns (nor serves services)
+            executor.spin_until_future_complete(done, timeout_sec=1.0)
+        executor.shutdown()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SmaError as error:
+        print(f"{node_class.__name__}: error: {error}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,122 @@
+"""``controller``: the PID controller. Subscribes ``reference`` and ``contraction``; publishes
+``current``. Gains ``kp``, ``ki``, ``kd`` and the current limits are parameters that can change
+while it runs (they take effect at the next sample).
+
+Lockstep: the k-th ``/clock``, ``reference`` and ``contraction`` messages make sample k (all
+three topics are reliable and in order), so every sample gets exactly one answer.
+Realtime: a wall-clock timer at ``dt`` uses the latest values received.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from sma_nodes import topics
+from sma_nodes.core import Pid
+from sma_nodes.nodes import config
+from sma_nodes.nodes.base import DATA_QOS, RigNode, run
+
+
+class ControllerNode(RigNode):
+    def __init__(self) -> None:
+        super().__init__("controller")
+        config.declare_mode(self)
+        config.declare_gains(self)
+        config.declare_limits(self)
+        self.declare("dt", 1e-3, "realtime mode: controller period, s", 1e-5, 10.0)
+        self.validate(self.current_values())
+        self.mode = self.param("mode")
+        values = self.current_values()
+        self.pid = Pid(config.gains_from(values), config.limits_from(values))
+        self.add_post_set_parameters_callback(self.apply_parameters)
+        self.current_pub = self.create_publisher(Float64, topics.CURRENT, DATA_QOS)
+        self.references: deque[float] = deque()
+        self.contractions: deque[float] = deque()
+        self.clock: deque[int] = deque()
+        self.create_subscription(Float64, topics.REFERENCE, self.on_reference, DATA_QOS)
+        self.create_subscription(Float64, topics.CONTRACTION, self.on_contraction, DATA_QOS)
+        if self.mode == "lockstep":
+            self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS)
+        else:
+            self.create_timer(self.param("dt"), self.realtime_step)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.samples = 0
+        self.get_logger().info(f"controller ready ({self.mode}), gains {self.pid.gains}")
+
+    def validate(self, values: dict) -> None:
+        config.gains_from(values)
+        config.limits_from(values)
+
+    def apply_parameters(self, _parameters: list[Parameter]) -> None:
+        values = self.current_values()
+        self.pid.gains = config.gains_from(values)
+        self.pid.limits = config.limits_from(values)
+
+    def on_reset(self, _request, response):
+        self.pid.reset()
+        self.references.clear()
+        self.contractions.clear()
+        self.clock.clear()
+        self.samples = 0
+        self.set_state("idle", "reset")
+        response.success = True
+        response.message = f"controller reset, gains {self.pid.gains}"
+        return response
+
+    def on_reference(self, message: Float64) -> None:
+        self.receive(self.references, "reference", message.data)
+
+    def on_contraction(self, message: Float64) -> None:
+        self.receive(self.contractions, "contraction", message.data)
+
+    def on_clock(self, message: Clock) -> None:
+        self.clock.append(message.clock.sec * 1_000_000_000 + message.clock.nanosec)
+        self.answer()
+
+    def receive(self, queue: deque, name: str, value: float) -> None:
+        if not math.isfinite(value):
+            self.warn_once(name, f"{name} {value!r} is not finite: answered with 0 A"
+                           if self.mode == "lockstep" else f"{name} {value!r} ignored")
+            if self.mode != "lockstep":
+                return
+        queue.append(value)
+        self.answer()
+
+    def answer(self) -> None:
+        """Lockstep: one current per complete (clock, reference, contraction) sample; a sample
+        with a non-finite value gets 0 A (safe: no heating) and leaves the PID state alone."""
+        if self.mode != "lockstep":
+            return
+        while self.clock and self.references and self.contractions:
+            t_ns = self.clock.popleft()
+            reference, contraction = self.references.popleft(), self.contractions.popleft()
+            current = 0.0
+            if math.isfinite(reference) and math.isfinite(contraction):
+                current = self.pid.step(reference, contraction, t_ns)
+            self.samples += 1
+            self.current_pub.publish(Float64(data=current))
+
+    def realtime_step(self) -> None:
+        if not (self.references and self.contractions):
+            return
+        reference, contraction = self.references[-1], self.contractions[-1]
+        self.references.clear()
+        self.contractions.clear()
+        self.references.append(reference)
+        self.contractions.append(contraction)
+        now = self.get_clock().now().nanoseconds
+        self.current_pub.publish(Float64(data=self.pid.step(reference, contraction, now)))
+
+
+def main(args=None) -> int:
+    return run(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,177 @@
+"""``plant``: the simulated SMA wire. Subscribes ``current`` (A); publishes ``contraction`` (mm)
+and ``temperature`` (°C). In lockstep mode it is the time master: it publishes ``/clock`` and
+steps only when the controller's current for the present step has arrived."""
+
+from __future__ import annotations
+
+import math
+import time
+
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from sma_nodes import topics
+from sma_nodes.core import Plant
+from sma_nodes.nodes import config
+from sma_nodes.nodes.base import DATA_QOS, RigNode, run
+
+
+class PlantNode(RigNode):
+    """The wire model of the core behind the rig's topics and a start/reset/stop service."""
+
+    def __init__(self) -> None:
+        super().__init__("plant")
+        config.declare_mode(self)
+        config.declare_reference(self)
+        config.declare_scheme(self)
+        config.declare_limits(self)
+        config.declare_wire(self)
+        self.declare("timeout", 10.0, "lockstep: seconds to wait for the controller's current "
+                     "before the run fails", 0.01, 3600.0)
+        self.validate(self.current_values())
+        self.mode = self.param("mode")
+        self.plant = Plant(config.wire_from(self.current_values()))
+        self.contraction_pub = self.create_publisher(Float64, topics.CONTRACTION, DATA_QOS)
+        self.temperature_pub = self.create_publisher(Float64, topics.TEMPERATURE, DATA_QOS)
+        self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, DATA_QOS)
+                          if self.mode == "lockstep" else None)
+        self.create_subscription(Float64, topics.CURRENT, self.on_current, DATA_QOS)
+        self.create_service(Trigger, "~/start", self.on_start)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.create_service(Trigger, "~/stop", self.on_stop)
+        self.run_id = 0
+        self.current = 0.0  # realtime: the last valid current, held
+        self.timer = None
+        self.get_logger().info(f"plant ready ({self.mode})")
+
+    def validate(self, values: dict) -> None:
+        config.reference_from(values)
+        config.scheme_from(values)
+        config.limits_from(values)
+        config.wire_from(values)
+
+    # -- input checks
+
+    def clean_current(self, value: float) -> float:
+        """NaN/±inf -> 0 A (no heating), below/above the limits -> clamped; warn once per kind."""
+        low, high = self.param("current_min"), self.param("current_max")
+        if not math.isfinite(value):
+            self.warn_once("nonfinite", f"current {value!r} A is not finite: using 0 A")
+            return 0.0
+        if value < low:
+            self.warn_once("low", f"current {value!r} A below {low} A: clamped")
+            return low
+        if value > high:
+            self.warn_once("high", f"current {value!r} A above {high} A: clamped")
+            return high
+        return value
+
+    # -- services
+
+    def on_reset(self, _request, response):
+        self.stop_run("idle", "reset")
+        self.plant = Plant(config.wire_from(self.current_values()))
+        self.current = 0.0
+        response.success, response.message = True, "plant reset to ambient, full martensite"
+        return response
+
+    def on_stop(self, _request, response):
+        was = self.state
+        self.stop_run("idle", "stopped")
+        response.success, response.message = True, f"stopped (was {was})"
+        return response
+
+    def on_start(self, _request, response):
+        if self.state == "running":
+            response.success, response.message = False, "a run is already going"
+            return response
+        values = self.current_values()
+        self.plant = Plant(config.wire_from(values))
+        self.reference = config.reference_from(values)
+        self.scheme = config.scheme_from(values)
+        self.run_id += 1
+        self.steps = 0
+        if self.mode == "lockstep":
+            self.t_ns, self.rk4 = self.scheme.grid(self.reference)
+            self.k = 0
+            self.total = len(self.rk4)
+            self.set_state("running", f"run {self.run_id}", run=self.run_id, steps=self.total)
+            self.publish_sample()
+        else:
+            self.period = self.param("dt")
+            self.start_wall = time.monotonic()
+            self.overruns = 0
+            self.end_ns = self.reference.duration_ns
+            self.set_state("running", f"run {self.run_id}", run=self.run_id)
+            self.timer = self.create_timer(self.period, self.realtime_step)
+        response.success, response.message = True, f"run {self.run_id} started"
+        return response
+
+    def stop_run(self, state: str, detail: str, **extra) -> None:
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+            self.timer = None
+        self.set_state(state, detail, run=self.run_id, **extra)
+
+    # -- lockstep
+
+    def publish_sample(self) -> None:
+        t = int(self.t_ns[self.k])
+        self.waiting_since = time.monotonic()
+        self.clock_pub.publish(Clock(clock=_time_msg(t)))
+        self.contraction_pub.publish(Float64(data=self.plant.contraction))
+        self.temperature_pub.publish(Float64(data=self.plant.temperature))
+
+    def on_current(self, message: Float64) -> None:
+        current = self.clean_current(message.data)
+        if self.state != "running":
+            return
+        if self.mode == "realtime":
+            self.current = current
+            return
+        if self.k == self.total:  # the controller's answer to the last sample: the run is done
+            self.stop_run("done", f"run {self.run_id} done", steps=self.total)
+            return
+        dt = (int(self.t_ns[self.k + 1]) - int(self.t_ns[self.k])) * 1e-9
+        self.plant.step(current, dt, bool(self.rk4[self.k]))
+        self.k += 1
+        self.publish_sample()
+
+    def on_tick(self) -> None:
+        if (self.state == "running" and self.mode == "lockstep"
+                and time.monotonic() - self.waiting_since > self.param("timeout")):
+            message = (f"no current for step {self.k} (t = {self.t_ns[self.k] * 1e-9:.3f} s) "
+                       f"within {self.param('timeout')} s: is the controller running?")
+            self.get_logger().error(message)
+            self.stop_run("failed", message)
+
+    # -- realtime
+
+    def realtime_step(self) -> None:
+        now = time.monotonic()
+        late = now - (self.start_wall + (self.steps + 1) * self.period)
+        if late > self.period:
+            self.overruns += 1
+            self.warn_once("overrun", f"step {self.steps} ran {late * 1e3:.1f} ms late")
+        self.plant.step(self.current, self.period)
+        self.steps += 1
+        self.contraction_pub.publish(Float64(data=self.plant.contraction))
+        self.temperature_pub.publish(Float64(data=self.plant.temperature))
+        if self.steps * self.period * 1e9 >= self.end_ns:
+            self.stop_run("done", f"run {self.run_id} done", steps=self.steps,
+                          overruns=self.overruns)
+
+
+def _time_msg(t_ns: int):
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+def main(args=None) -> int:
+    return run(PlantNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,263 @@
+"""The rig runner: starts the plant, controller and reference nodes as separate processes
+(without ``ros2 launch``), records every run in process, and runs the closed loop through the
+ROS graph in lockstep. A ``Rig`` stays up between runs, so runs can repeat with new gains."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sma_nodes import topics
+from sma_nodes.core import CostAccumulator, Gains, RunConfig, RunResult, Trajectory
+from sma_nodes.errors import PeerTimeout, SmaError
+
+NODES = ("plant", "controller", "reference")
+_counter = itertools.count()
+
+
+def _ros_value(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+class Rig:
+    """Three node processes under a private namespace plus an in-process client/recorder."""
+
+    def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
+                 namespace: str | None = None, log_dir: Path | None = None) -> None:
+        import rclpy
+
+        from sma_nodes.nodes.config import node_parameters
+
+        self.config = config
+        self.timeout = timeout
+        self.namespace = namespace or f"/sma_rig_{os.getpid()}_{next(_counter)}"
+        self.executor_kind = executor
+        self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="sma_rig_logs_"))
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.
+                   SignalHandlerOptions.NO)
+        self.client = None
+        try:
+            parameters = node_parameters(config)
+            for name in NODES:
+                self._spawn(name, {**parameters[name], "executor": executor,
+                                   "timeout": timeout} if name == "plant" else
+                            {**parameters[name], "executor": executor})
+            self.client = _Client(self)
+        except BaseException:
+            self.close()
+            raise
+
+    def _spawn(self, name: str, parameters: dict) -> None:
+        command = [sys.executable, "-m", f"sma_nodes.nodes.{name}", "--ros-args",
+                   "-r", f"__ns:={self.namespace}", "-r", f"{topics.CLOCK}:={self.clock_topic}",
+                   "--log-level", "warn"]
+        for key, value in parameters.items():
+            command += ["-p", f"{key}:={_ros_value(value)}"]
+        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - owned by the process
+        self.processes[name] = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
+                                                stdin=subprocess.DEVNULL)
+
+    @property
+    def clock_topic(self) -> str:
+        return f"{self.namespace}/clock"
+
+    def check_processes(self) -> None:
+        for name, process in self.processes.items():
+            code = process.poll()
+            if code is not None:
+                tail = (self.log_dir / f"{name}.log").read_text(errors="replace")[-400:]
+                raise SmaError(f"the {name} node exited with status {code}: {tail.strip()}")
+
+    def run(self, gains: Gains | None = None, bag: str | Path | None = None) -> RunResult:
+        """One lockstep run (with new gains if given); recorded to ``bag`` if given."""
+        return self.client.run(gains or self.config.gains, bag)
+
+    def close(self) -> None:
+        """SIGINT every node, wait, kill what is left; shut the client down."""
+        for process in self.processes.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 5.0
+        for process in self.processes.values():
+            try:
+                process.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        if self.client is not None:
+            self.client.destroy()
+            self.client = None
+        import rclpy
+
+        rclpy.try_shutdown(context=self.context)
+
+    def exit_codes(self) -> dict[str, int | None]:
+        return {name: process.poll() for name, process in self.processes.items()}
+
+    def __enter__(self) -> Rig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Client:
+    """In-process node that sets gains, resets and starts runs, and records them."""
+
+    def __init__(self, rig: Rig) -> None:
+        from rclpy.node import Node
+        from rclpy.parameter_client import AsyncParameterClient
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+
+        from sma_nodes.nodes.base import STATUS_QOS, make_executor
+
+        self.rig = rig
+        self.node = Node("rig_client", namespace=rig.namespace, context=rig.context)
+        self.executor = make_executor(rig.executor_kind, rig.context)
+        self.status: dict[str, dict] = {}
+        for name in NODES:
+            self.node.create_subscription(
+                String, f"{name}/status",
+                lambda message, name=name: self.status.__setitem__(name,
+                                                                    json.loads(message.data)),
+                STATUS_QOS)
+        self.services = {(name, verb): self.node.create_client(Trigger, f"{name}/{verb}")
+                         for name in NODES for verb in ("reset", "start")
+                         if verb == "reset" or name == "plant"}
+        self.parameters = AsyncParameterClient(self.node, f"{rig.namespace}/controller")
+        self.executor.add_node(self.node)
+        self.recorder = None
+
+    def spin(self, until, what: str, timeout: float) -> None:
+        """Spin until ``until()`` holds; PeerTimeout naming ``what`` after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not until():
+            if time.monotonic() > deadline:
+                raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
+            self.rig.check_processes()
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, name: str, verb: str) -> str:
+        from std_srvs.srv import Trigger
+
+        client = self.services[(name, verb)]
+        self.spin(client.service_is_ready, f"the {name} node's {verb} service", self.rig.timeout)
+        future = client.call_async(Trigger.Request())
+        self.spin(future.done, f"the {name} node to answer {verb}", self.rig.timeout)
+        response = future.result()
+        if not response.success:
+            raise SmaError(f"{name} {verb} refused: {response.message}")
+        return response.message
+
+    def set_gains(self, gains: Gains) -> None:
+        from rclpy.parameter import Parameter
+
+        self.spin(lambda: self.parameters.services_are_ready(),
+                  "the controller's parameter services", self.rig.timeout)
+        future = self.parameters.set_parameters([Parameter("kp", value=gains.kp),
+                                                 Parameter("ki", value=gains.ki),
+                                                 Parameter("kd", value=gains.kd)])
+        self.spin(future.done, "the controller to set its gains", self.rig.timeout)
+        for result in future.result().results:
+            if not result.successful:
+                raise SmaError(f"controller refused the gains {gains}: {result.reason}")
+
+    def connected(self) -> bool:
+        """Every node (and the recorder) sees every peer it needs, from its own side."""
+        need = {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
+                          {topics.CURRENT: 1}),
+                "controller": ({topics.CURRENT: 2}, {topics.REFERENCE: 1,
+                                                    topics.CONTRACTION: 1, "clock": 1}),
+                "reference": ({topics.REFERENCE: 2}, {"clock": 1})}
+        for name, (publishers, subscriptions) in need.items():
+            status = self.status.get(name)
+            if status is None:
+                return False
+            for side, wanted in (("publishers", publishers), ("subscriptions", subscriptions)):
+                counts = {topic.rstrip("/").split("/")[-1]: n
+                          for topic, n in status[side].items()}
+                if any(counts.get(topic, 0) < n for topic, n in wanted.items()):
+                    return False
+        return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
+                   if not s.topic_name.startswith("/parameter_events"))
+
+    def run(self, gains: Gains, bag: str | Path | None) -> RunResult:
+        from sma_nodes.nodes.recorder import RecorderNode
+
+        config = self.rig.config.with_gains(gains)
+        scratch = None
+        if bag is None:
+            scratch = Path(tempfile.mkdtemp(prefix="sma_rig_bag_"))
+            bag = scratch / "run"
+        self.recorder = RecorderNode(
+            path=str(bag), run_config=config.describe(), keep=True,
+            namespace=self.rig.namespace, context=self.rig.context,
+            cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
+        self.executor.add_node(self.recorder)
+        try:
+            self.set_gains(gains)
+            for name in ("controller", "reference", "plant"):
+                self.call(name, "reset")
+            self.spin(self.connected, "every node to discover its peers", self.rig.timeout)
+            self.status.pop("plant", None)
+            started = time.perf_counter()
+            self.call("plant", "start")
+            progress = [0, time.monotonic()]
+
+            def finished() -> bool:
+                state = self.status.get("plant", {}).get("state")
+                if state == "failed":
+                    raise PeerTimeout(f"run failed: {self.status['plant']['detail']}")
+                count = self.recorder.counts[topics.CURRENT]
+                if count != progress[0]:
+                    progress[:] = [count, time.monotonic()]
+                elif time.monotonic() - progress[1] > self.rig.timeout:
+                    raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
+                                      f"{count}: a node is stuck or gone")
+                return state == "done" and self.recorder.pending() == 0 and (
+                    self.recorder.counts[topics.CURRENT] == len(self.recorder.clock_times))
+
+            self.spin(finished, "the run to finish", timeout=1e9)
+            wall = time.perf_counter() - started
+        finally:
+            self.executor.remove_node(self.recorder)
+            self.recorder.destroy_node()
+            if scratch is not None:
+                shutil.rmtree(scratch, ignore_errors=True)
+        values = self.recorder.values
+        trajectory = Trajectory(np.array(values[topics.CLOCK], dtype=np.int64),
+                                np.array(values[topics.REFERENCE]),
+                                np.array(values[topics.CONTRACTION]),
+                                np.array(values[topics.TEMPERATURE]),
+                                np.array(values[topics.CURRENT]))
+        accumulator = CostAccumulator(config.reference)
+        accumulator.feed(trajectory.t_ns, trajectory.reference, trajectory.contraction)
+        steps = len(trajectory) - 1
+        return RunResult(accumulator.result(), steps, float(trajectory.t_ns[-1]) * 1e-9, wall,
+                         trajectory)
+
+    def destroy(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",
+              timeout: float = 10.0) -> RunResult:
+    """One run through the ROS graph (three node processes), recorded to ``bag`` if given."""
+    with Rig(config, executor=executor, timeout=timeout) as rig:
+        return rig.run(bag=bag)
