@@ -6,3 +6,5 @@ from pathlib import Path
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
 sys.path.insert(0, str(TESTS))
+
+pytest_plugins = ["ros_harness"]

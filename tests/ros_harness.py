@@ -1,0 +1,93 @@
+"""Launch-free test harness: each test gets its own ROS_DOMAIN_ID; nodes start in process (own
+rclpy context) or as subprocesses; every wait has a timeout."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+_domains = itertools.count((os.getpid() * 7) % 100)
+
+
+@pytest.fixture
+def domain(monkeypatch):
+    """A ROS domain of the test's own (inherited by the node processes it starts)."""
+    domain_id = 20 + next(_domains) % 200
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    return domain_id
+
+
+@pytest.fixture
+def ros(domain):
+    """An initialised rclpy context of the test's own, and an executor on it."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    executor = SingleThreadedExecutor(context=context)
+    yield context, executor
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, condition, timeout: float = 10.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        executor.spin_once(timeout_sec=0.05)
+
+
+class NodeProcess:
+    """A node started as its own process: ``python -m sma_nodes.nodes.<name> --ros-args ...``."""
+
+    def __init__(self, name: str, parameters: dict | None = None, namespace: str = "/",
+                 command: list[str] | None = None, log: Path | None = None) -> None:
+        args = ["--ros-args", "-r", f"__ns:={namespace}"]
+        for key, value in (parameters or {}).items():
+            text = ("true" if value else "false") if isinstance(value, bool) else str(value)
+            args += ["-p", f"{key}:={text}"]
+        self.command = (command or [sys.executable, "-m", f"sma_nodes.nodes.{name}"]) + args
+        self.log = log
+        self.output = open(log, "wb") if log else subprocess.DEVNULL  # noqa: SIM115
+        self.process = subprocess.Popen(self.command, stdout=self.output,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        if self.process.poll() is None:
+            self.process.send_signal(sig)
+        try:
+            return self.process.wait(timeout=timeout)
+        finally:
+            if self.process.poll() is None:
+                self.process.kill()
+                self.process.wait()
+            if self.log:
+                self.output.close()
+
+    def text(self) -> str:
+        return self.log.read_text(errors="replace") if self.log else ""
+
+
+@pytest.fixture
+def start_node(domain, tmp_path):
+    started: list[NodeProcess] = []
+
+    def start(name: str, parameters: dict | None = None, **kwargs) -> NodeProcess:
+        node = NodeProcess(name, parameters, log=tmp_path / f"{name}_{len(started)}.log",
+                           **kwargs)
+        started.append(node)
+        return node
+
+    yield start
+    for node in started:
+        node.stop(signal.SIGKILL if node.process.poll() is None else signal.SIGINT, 5.0)

@@ -1,0 +1,162 @@
+"""The rig through the ROS graph: nodes in separate processes, lockstep, equal to the core."""
+
+import json
+import signal
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from ros_harness import spin_until
+
+from sma_nodes.core import Gains, RunConfig, SquareWave, Step, simulate
+from sma_nodes.errors import PeerTimeout, SmaError
+from sma_nodes.rig import Rig, run_graph
+
+CONFIG = RunConfig(SquareWave(0.25, 1), Gains(1.1477, 0.4265, 1.346))
+
+
+def assert_same_run(graph, config):
+    local = simulate(config, keep_trajectory=True)
+    for name in ("t_ns", "reference", "contraction", "temperature", "current"):
+        np.testing.assert_allclose(getattr(graph.trajectory, name),
+                                   getattr(local.trajectory, name), rtol=0, atol=1e-12)
+    for key, value in local.costs.as_dict().items():
+        if value is None:
+            assert getattr(graph.costs, key) is None
+        else:
+            assert getattr(graph.costs, key) == pytest.approx(value, rel=1e-12, abs=1e-15)
+    assert graph.steps == local.steps
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_graph_run_equals_the_in_process_core(domain, executor):
+    assert_same_run(run_graph(CONFIG, executor=executor), CONFIG)
+
+
+def test_step_reference_and_rk4_through_the_graph(domain):
+    from sma_nodes.core import Scheme
+
+    config = RunConfig(Step(2.0), Gains(4.5228, 0.094519, 0.0013198), Scheme("rk4"))
+    assert_same_run(run_graph(config), config)
+
+
+def test_gains_change_between_runs_without_restarting(domain):
+    with Rig(CONFIG) as rig:
+        pids = {name: p.pid for name, p in rig.processes.items()}
+        first = rig.run()
+        other = Gains(5.3877, 4.577, 5.1752)
+        second = rig.run(other)
+        assert {name: p.pid for name, p in rig.processes.items()} == pids
+        assert_same_run(first, CONFIG)
+        assert_same_run(second, CONFIG.with_gains(other))
+        with pytest.raises(SmaError, match="kp"):
+            # bypass the dataclass's own check: the controller must refuse by itself
+            rig.client.set_gains(SimpleNamespace(kp=-1.0, ki=0.0, kd=0.0))
+        assert_same_run(rig.run(), CONFIG)  # a refused change leaves the gains as they were
+
+
+def test_invalid_parameters_are_refused_with_a_reason(ros, start_node):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    context, executor = ros
+    start_node("controller", {"kp": 1.0})
+    node = rclpy_node(context, "probe")
+    executor.add_node(node)
+    client = AsyncParameterClient(node, "/controller")
+    spin_until(executor, client.services_are_ready, what="controller parameter services")
+    cases = [([Parameter("kp", value=-1.0)], "kp"),
+             ([Parameter("current_max", value=0.0)], "CurrentLimits.high = 0.0"),
+             ([Parameter("kd", value=float("nan"))], "kd")]
+    for parameters, reason in cases:
+        future = client.set_parameters(parameters)
+        spin_until(executor, future.done, what="set_parameters")
+        result = future.result().results[0]
+        assert not result.successful and reason in result.reason, result.reason
+    future = client.get_parameters(["kp", "current_max"])
+    spin_until(executor, future.done, what="get_parameters")
+    assert [v.double_value for v in future.result().values] == [1.0, 1.0]
+
+
+def rclpy_node(context, name):
+    from rclpy.node import Node
+
+    return Node(name, context=context)
+
+
+def test_plant_cleans_bad_current_and_stays_finite(ros, start_node):
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
+
+    from sma_nodes.nodes.base import DATA_QOS
+
+    context, executor = ros
+    plant = start_node("plant", {"frequency": 0.5, "cycles": 1, "scheme": "fd", "dt": 0.01})
+    node = rclpy_node(context, "fake_controller")
+    executor.add_node(node)
+    received = {"contraction": [], "temperature": [], "clock": []}
+    for topic, kind in (("contraction", Float64), ("temperature", Float64), ("/clock", Clock)):
+        node.create_subscription(kind, topic, lambda m, t=topic.strip("/"):
+                                 received[t].append(m), DATA_QOS)
+    current = node.create_publisher(Float64, "current", DATA_QOS)
+    start = node.create_client(Trigger, "/plant/start")
+    spin_until(executor, lambda: current.get_subscription_count() >= 1
+               and node.count_publishers("contraction") >= 1 and start.service_is_ready(),
+               what="plant discovery")
+    time.sleep(0.5)
+    future = start.call_async(Trigger.Request())
+    spin_until(executor, future.done, what="start")
+    bad = [float("nan"), float("inf"), -float("inf"), -3.0, 7.0]
+    values = bad * 4 + [0.5] * 180
+    for k, value in enumerate(values):
+        spin_until(executor, lambda k=k: len(received["temperature"]) > k, what=f"sample {k}")
+        current.publish(Float64(data=value))
+    spin_until(executor, lambda: len(received["temperature"]) == 201, what="the last sample")
+    temperatures = [m.data for m in received["temperature"]]
+    assert np.isfinite(temperatures).all()
+    assert max(temperatures) < 25 + 165  # 7 A was clamped to 1 A
+    plant.stop()
+    log = plant.text()
+    for kind in ("not finite", "below", "above"):
+        assert log.count(kind) == 1, log  # warned once per kind
+
+
+def test_missing_controller_times_out_with_a_message(ros, start_node):
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from sma_nodes.nodes.base import STATUS_QOS
+
+    context, executor = ros
+    start_node("plant", {"timeout": 1.0})
+    node = rclpy_node(context, "probe")
+    executor.add_node(node)
+    status = []
+    node.create_subscription(String, "/plant/status", lambda m: status.append(json.loads(m.data)),
+                             STATUS_QOS)
+    start = node.create_client(Trigger, "/plant/start")
+    spin_until(executor, start.service_is_ready, what="plant start service")
+    future = start.call_async(Trigger.Request())
+    spin_until(executor, future.done, what="start")
+    spin_until(executor, lambda: status and status[-1]["state"] == "failed", timeout=10,
+               what="the plant to give up")
+    assert "no current for step 0" in status[-1]["detail"]
+
+
+def test_killed_controller_ends_a_run_with_an_error(domain):
+    with Rig(RunConfig(SquareWave(0.05, 2), CONFIG.gains), timeout=3.0) as rig:
+        rig.processes["controller"].kill()
+        with pytest.raises((SmaError, PeerTimeout), match="controller"):
+            rig.run()
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_nodes_shut_down_cleanly_on_signals(start_node, executor, sig):
+    nodes = [start_node(name, {"executor": executor})
+             for name in ("plant", "controller", "reference")]
+    time.sleep(2.0)
+    assert all(n.process.poll() is None for n in nodes)
+    assert [n.stop(sig, timeout=10) for n in nodes] == [0, 0, 0]
