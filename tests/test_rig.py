@@ -98,8 +98,8 @@ def test_plant_cleans_bad_current_and_stays_finite(ros, start_node):
     executor.add_node(node)
     received = {"contraction": [], "temperature": [], "clock": []}
     for topic, kind in (("contraction", Float64), ("temperature", Float64), ("/clock", Clock)):
-        node.create_subscription(kind, topic, lambda m, t=topic.strip("/"):
-                                 received[t].append(m), DATA_QOS)
+        sink = received[topic.strip("/")]
+        node.create_subscription(kind, topic, lambda m, sink=sink: sink.append(m), DATA_QOS)
     current = node.create_publisher(Float64, "current", DATA_QOS)
     start = node.create_client(Trigger, "/plant/start")
     spin_until(executor, lambda: current.get_subscription_count() >= 1
