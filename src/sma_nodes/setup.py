@@ -9,8 +9,6 @@ NODES = {
     "controller": "sma_nodes.nodes.controller:main",
     "reference": "sma_nodes.nodes.reference:main",
     "recorder": "sma_nodes.nodes.recorder:main",
-    "replay": "sma_nodes.nodes.replay:main",
-    "optimiser": "sma_nodes.nodes.optimiser:main",
 }
 
 setup(

@@ -211,10 +211,12 @@ class Bag:
     def topic(self, key: str) -> Channel:
         """The channel of rig topic ``key`` (matched on the last name component)."""
         name = key.strip("/")
-        found = [c for t, c in self.channels.items() if t.rstrip("/").split("/")[-1] == name]
+        found = [c for t, c in self.channels.items()
+                 if t.rstrip("/").split("/")[-1] == name and c.count()]
         if not found:
-            raise BagError(f"{self.path}: no topic '{name}' in the bag "
-                           f"(it has {sorted(self.channels) or 'none'})")
+            present = sorted(t for t, c in self.channels.items() if c.count())
+            raise BagError(f"{self.path}: no topic '{name}' with messages in the bag "
+                           f"(it has {present or 'none'})")
         if len(found) > 1:
             raise BagError(f"{self.path}: several '{name}' topics "
                            f"({sorted(c.topic for c in found)}); keep one rig per bag")
@@ -335,18 +337,24 @@ class _Scanner:
         _start_time, _end_time, size, crc = body.take("<QQQI")
         compression = body.string()
         compressed = body.blob("<Q")
-        if compression == "zstd":
-            import zstandard
+        try:
+            if compression == "zstd":
+                import zstandard
 
-            records = zstandard.ZstdDecompressor().decompress(compressed, max_output_size=size)
-        elif compression == "lz4":
-            import lz4.frame
+                records = zstandard.ZstdDecompressor().decompress(compressed,
+                                                                  max_output_size=size)
+            elif compression == "lz4":
+                import lz4.frame
 
-            records = lz4.frame.decompress(compressed)
-        elif compression == "":
-            records = compressed
-        else:
-            raise BagError(f"{self.path}: unsupported chunk compression {compression!r}")
+                records = lz4.frame.decompress(compressed)
+            elif compression == "":
+                records = compressed
+            else:
+                raise BagError(f"{self.path}: unsupported chunk compression {compression!r}")
+        except BagError:
+            raise
+        except Exception as error:  # the decompressors raise their own error types
+            raise BagError(f"{self.path}: a chunk is corrupt ({error})") from None
         if len(records) != size or (crc and zlib.crc32(records) != crc):
             raise BagError(f"{self.path}: a chunk is corrupt (size or CRC mismatch)")
         self.records(records, 0, len(records))
@@ -387,6 +395,9 @@ def read_bag(path: str | Path, allow_truncated: bool = False) -> Bag:
                 pos += 9 + length
             truncated = not footer
             unread = size - pos if truncated else 0
+            if truncated and data[size - len(MAGIC):] == MAGIC:
+                raise BagError(f"{file_path}: corrupt record at byte {pos} (the file ends "
+                               "properly, so it is damaged, not cut short)")
         finally:
             data.close()
     if truncated and not allow_truncated:

@@ -153,6 +153,139 @@ def format_costs(summary: dict) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------- evaluate
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import time
+
+    from sma_nodes.bag import evaluate_bag
+
+    began = time.perf_counter()
+    evaluation = evaluate_bag(args.bag)
+    wall = time.perf_counter() - began
+    summary = {**evaluation.costs.as_dict(), "samples": evaluation.samples,
+               "steps": evaluation.samples - 1, "sim_time_s": evaluation.sim_time_s,
+               "wall_time_s": wall, "bag": str(args.bag),
+               "reference": evaluation.config["reference"],
+               "gains": evaluation.config.get("gains")}
+    if args.json:
+        print_json(summary)
+    else:
+        print(format_costs(summary))
+    return 0
+
+
+# ---------------------------------------------------------------- optimise
+
+THESIS_ROWS = {  # Tables 6.1-6.3: frequency -> (Kp, Ki, Kd, printed e_n)
+    "j1": {"step": (4.5228, 0.094519, 0.0013198, 0.0384), 0.02: (11.1, 4.7152, 0.0, 0.07496),
+           0.05: (6.8696, 4.1866, 5.0807, 0.1896), 0.0625: (3.8741, 5.7286, 0.00028438, 0.2035),
+           0.08: (0.116, 0.2216, 0.0, 0.2248), 0.125: (18.684, 7.8235, 0.0, 0.5262),
+           0.25: (1.1477, 0.4265, 1.3460, 0.7228)},
+    "j2": {0.02: (5.9967, 3.1898, 0.00051125, 0.0), 0.05: (7.9383, 4.4434, 2.0528, 0.0002),
+           0.0625: (5.9807, 4.175, 5.0342, 0.0010), 0.08: (10.6033, 9.2409, 10.5912, 0.0035252),
+           0.125: (13.8728, 5.8458, 0.0, 0.0442), 0.25: (1.1475, 0.0, 1.928, 0.2443)},
+    "j3": {0.08: (10.7056, 9.0962, 10.4593, 0.00002321), 0.125: (5.3877, 4.577, 5.1752, 0.0022),
+           0.25: (0.9731, 0.0933, 2.0231, 0.3514), 0.333: (1.0686, 0.0905, 1.9207, 0.4792),
+           0.5: (6.2908, 0.0, 0.0, 0.5471), 1.0: (9.4945, 10.5247, 10.2634, 0.8004)},
+}
+
+
+def thesis_row(cost: str, config: RunConfig) -> tuple | None:
+    key = "step" if isinstance(config.reference, Step) else config.reference.frequency
+    return THESIS_ROWS[cost].get(key)
+
+
+def run_optimisation(args: argparse.Namespace, config: RunConfig):
+    from sma_nodes.core.optimise import optimise, starting_points
+
+    given = [tuple(map(float, s.split(","))) for s in args.start] if args.start else []
+    starts = starting_points(args.starts, args.seed, given)
+
+    def evaluate(gains: Gains) -> float:
+        return simulate(config.with_gains(gains)).costs.value(args.cost)
+
+    def progress(result) -> None:
+        if not args.json:
+            g = result.gains
+            print(f"  start {tuple(round(v, 4) for v in result.start)}: {result.cost:.6g} "
+                  f"after {result.evaluations} runs (kp={g.kp:.5g}, ki={g.ki:.5g}, "
+                  f"kd={g.kd:.5g})", file=sys.stderr, flush=True)
+
+    return optimise(evaluate, starts, method=args.method, max_evaluations=args.max_evaluations,
+                    seed=args.seed, on_start=progress)
+
+
+def cmd_optimise(args: argparse.Namespace) -> int:
+    config = config_from_args(args, gains=Gains(0.0, 0.0, 0.0))
+    if args.backend != "inproc":
+        raise UsageError("--backend graph: the graph optimiser is not available yet; use inproc")
+    result = run_optimisation(args, config)
+    final = simulate(config.with_gains(result.gains)).costs
+    row = thesis_row(args.cost, config)
+    summary = {"kp": result.gains.kp, "ki": result.gains.ki, "kd": result.gains.kd,
+               "cost": result.cost, "normalized": final.value(args.cost, True),
+               "evaluations": result.evaluations, "wall_time_s": result.wall_time_s,
+               "cost_function": args.cost, "method": args.method,
+               "reference": config.reference.describe(), "backend": args.backend}
+    if row:
+        summary["thesis"] = {"kp": row[0], "ki": row[1], "kd": row[2], "normalized": row[3],
+                             "normalized_on_this_model": simulate(config.with_gains(
+                                 Gains(*row[:3]))).costs.value(args.cost, True)}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"best gains: kp={result.gains.kp:.6g} ki={result.gains.ki:.6g} "
+              f"kd={result.gains.kd:.6g}; {args.cost.upper()} = {result.cost:.6g}, "
+              f"e_n = {summary['normalized']:.6g} ({result.evaluations} runs, "
+              f"{result.wall_time_s:.1f} s)")
+    return 0
+
+
+# ---------------------------------------------------------------- main job
+
+def cmd_main(args: argparse.Namespace) -> int:
+    """Optimise one frequency in process, verify the optimum through the ROS graph with the
+    run recorded to bags/, evaluate that bag offline, print all next to the thesis's row."""
+    import time
+
+    from sma_nodes.bag import evaluate_bag
+    from sma_nodes.rig import run_graph
+
+    config = config_from_args(args, gains=Gains(0.0, 0.0, 0.0))
+    print(f"1. optimising {args.cost.upper()} for {config.reference.describe()} "
+          f"({args.starts} starts, seed {args.seed}, in process)", flush=True)
+    result = run_optimisation(args, config)
+    best = config.with_gains(result.gains)
+    local = simulate(best)
+    bag = Path(args.bag_dir) / time.strftime(f"main_{args.cost}_%Y%m%d_%H%M%S")
+    print(f"2. verifying through the ROS graph (3 node processes), recording {bag}", flush=True)
+    graph = run_graph(best, bag=bag, executor=args.executor, timeout=args.timeout)
+    print(f"3. evaluating {bag} offline", flush=True)
+    offline = evaluate_bag(bag)
+    name = args.cost
+    row = thesis_row(name, config)
+    lines = [f"{'':28s}{'Kp':>10s}{'Ki':>10s}{'Kd':>10s}{'e_n':>12s}"]
+    g = result.gains
+    lines.append(f"{'optimum, in process':28s}{g.kp:10.4f}{g.ki:10.4f}{g.kd:10.4f}"
+                 f"{local.costs.value(name, True):12.6f}")
+    lines.append(f"{'optimum, through the graph':28s}{'':30s}{graph.costs.value(name, True):12.6f}")
+    lines.append(f"{'optimum, from the bag':28s}{'':30s}{offline.costs.value(name, True):12.6f}")
+    if row:
+        on_model = simulate(config.with_gains(Gains(*row[:3]))).costs.value(name, True)
+        lines.append(f"{'thesis row (printed)':28s}{row[0]:10.4f}{row[1]:10.4f}{row[2]:10.4f}"
+                     f"{row[3]:12.6f}")
+        lines.append(f"{'thesis gains, this model':28s}{'':30s}{on_model:12.6f}")
+    agree = abs(graph.costs.value(name) - local.costs.value(name)) <= 1e-12 * max(
+        1.0, abs(local.costs.value(name)))
+    lines.append(f"graph run {'equals' if agree else 'DIFFERS FROM'} the in-process run; "
+                 f"{graph.steps} steps through the graph at {graph.steps / graph.wall_time_s:.0f}"
+                 f" steps/s; optimisation {result.evaluations} runs in "
+                 f"{result.wall_time_s:.1f} s")
+    print("\n".join(lines))
+    return 0 if agree else 1
+
+
 # ---------------------------------------------------------------- entry point
 
 def build_parser() -> argparse.ArgumentParser:
@@ -171,7 +304,61 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--timeout", type=float, default=10.0,
                      help="graph backend: seconds to wait for a peer before giving up")
     sim.set_defaults(handler=cmd_simulate)
+
+    rig = commands.add_parser("rig", help="one run through the ROS graph (three node "
+                              "processes), recorded to a bag")
+    add_run_arguments(rig)
+    rig.add_argument("--json", action="store_true")
+    rig.add_argument("--csv", metavar="PATH")
+    rig.add_argument("--bag", metavar="PATH", help="bag folder (default bags/rig_<time>)")
+    rig.add_argument("--executor", choices=("events", "single"), default="events")
+    rig.add_argument("--timeout", type=float, default=10.0)
+    rig.set_defaults(handler=cmd_rig, backend="graph")
+
+    ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag")
+    ev.add_argument("bag", help="bag folder or its .mcap file")
+    ev.add_argument("--json", action="store_true")
+    ev.set_defaults(handler=cmd_evaluate)
+
+    opt = commands.add_parser("optimise", help="optimal PID gains for one cost and reference")
+    add_run_arguments(opt, gains=False)
+    add_optimise_arguments(opt)
+    opt.add_argument("--backend", choices=("inproc", "graph"), default="inproc")
+    opt.add_argument("--json", action="store_true")
+    opt.set_defaults(handler=cmd_optimise)
+
+    job = commands.add_parser("main", help="the main job: optimise, verify through the graph "
+                              "with a bag, evaluate the bag, compare with the thesis")
+    add_run_arguments(job, gains=False)
+    add_optimise_arguments(job)
+    job.add_argument("--bag-dir", default="bags", help="where the verification bag goes")
+    job.add_argument("--executor", choices=("events", "single"), default="events")
+    job.add_argument("--timeout", type=float, default=10.0)
+    job.set_defaults(handler=cmd_main, json=False)
     return parser
+
+
+def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
+    from sma_nodes.core.costs import COSTS
+    from sma_nodes.core.optimise import MAX_EVALUATIONS, METHODS
+
+    group = parser.add_argument_group("optimiser")
+    group.add_argument("--cost", choices=COSTS, default="j1")
+    group.add_argument("--starts", type=int, default=8, help="number of starting points")
+    group.add_argument("--start", action="append", metavar="KP,KI,KD",
+                       help="a given starting point (repeatable); random ones fill up --starts")
+    group.add_argument("--seed", type=int, default=1, help="seed of the random starts")
+    group.add_argument("--method", choices=METHODS, default="nelder-mead")
+    group.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
+                       help="per start (fminsearch: 200 x 3)")
+
+
+def cmd_rig(args: argparse.Namespace) -> int:
+    import time
+
+    if not args.bag:
+        args.bag = str(Path("bags") / time.strftime("rig_%Y%m%d_%H%M%S"))
+    return cmd_simulate(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

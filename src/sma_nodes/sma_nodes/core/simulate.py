@@ -3,8 +3,9 @@ chunks so that a run of any length needs bounded memory."""
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,6 +86,30 @@ class RunResult:
 
 
 ChunkSink = Callable[[Trajectory], None]
+CACHED_STEPS = 1 << 18  # grids of runs up to this long are cached (optimisers repeat them)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_grid(scheme: Scheme, reference: Reference, chunk_steps: int) -> tuple | None:
+    chunks = []
+    for t_ns, rk4 in scheme.chunks(reference, chunk_steps):
+        chunks.append((t_ns, rk4, reference.values(t_ns)))
+        if len(chunks) * chunk_steps > CACHED_STEPS:
+            return None
+    for arrays in chunks:
+        for array in arrays:
+            array.flags.writeable = False
+    return tuple(chunks)
+
+
+def grid_chunks(scheme: Scheme, reference: Reference, chunk_steps: int) -> Iterator[tuple]:
+    """(t_ns, rk4, r) chunks of a run; short runs come from a cache, long ones stream."""
+    cached = _cached_grid(scheme, reference, chunk_steps)
+    if cached is not None:
+        yield from cached
+        return
+    for t_ns, rk4 in scheme.chunks(reference, chunk_steps):
+        yield t_ns, rk4, reference.values(t_ns)
 
 
 def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink | None = None,
@@ -105,9 +130,8 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
         if sink is not None:
             sink(part)
 
-    for t_ns, rk4 in config.scheme.chunks(config.reference, chunk_steps):
+    for t_ns, rk4, r in grid_chunks(config.scheme, config.reference, chunk_steps):
         m = len(rk4)
-        r = config.reference.values(t_ns)
         y = np.empty(m + 1)
         temperature = np.empty(m + 1)
         current = np.empty(m + 1)

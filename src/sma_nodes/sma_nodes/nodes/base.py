@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -164,21 +163,20 @@ def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
     node = None
-    stop = threading.Event()
+    done = rclpy.task.Future()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        if not done.done():
+            done.set_result(signum)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     try:
         node = node_class()
         executor = make_executor(node.declare(
             "executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events "
             "(EventsExecutor, faster)", choices=("single", "events"), read_only=True))
         executor.add_node(node)
-        done = rclpy.task.Future()
-
-        def on_signal(signum: int, _frame: object) -> None:
-            stop.set()
-            done.set_result(signum)
-
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
         while not done.done() and rclpy.ok():
             # with no timeout the events executor never returns (nor serves services)
             executor.spin_until_future_complete(done, timeout_sec=1.0)
