@@ -3,9 +3,9 @@
 
 import numpy as np
 import pytest
-from thesis_tables import TABLE_6_1_J1, TABLE_6_2_J2
 
 from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, Step, compute_costs, simulate
+from sma_nodes.core.thesis import TABLE_6_1_J1, TABLE_6_2_J2
 
 
 def run(frequency, gains, scheme="v-fd", cycles=5, **kwargs):

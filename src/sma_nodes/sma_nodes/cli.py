@@ -177,23 +177,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- optimise
 
-THESIS_ROWS = {  # Tables 6.1-6.3: frequency -> (Kp, Ki, Kd, printed e_n)
-    "j1": {"step": (4.5228, 0.094519, 0.0013198, 0.0384), 0.02: (11.1, 4.7152, 0.0, 0.07496),
-           0.05: (6.8696, 4.1866, 5.0807, 0.1896), 0.0625: (3.8741, 5.7286, 0.00028438, 0.2035),
-           0.08: (0.116, 0.2216, 0.0, 0.2248), 0.125: (18.684, 7.8235, 0.0, 0.5262),
-           0.25: (1.1477, 0.4265, 1.3460, 0.7228)},
-    "j2": {0.02: (5.9967, 3.1898, 0.00051125, 0.0), 0.05: (7.9383, 4.4434, 2.0528, 0.0002),
-           0.0625: (5.9807, 4.175, 5.0342, 0.0010), 0.08: (10.6033, 9.2409, 10.5912, 0.0035252),
-           0.125: (13.8728, 5.8458, 0.0, 0.0442), 0.25: (1.1475, 0.0, 1.928, 0.2443)},
-    "j3": {0.08: (10.7056, 9.0962, 10.4593, 0.00002321), 0.125: (5.3877, 4.577, 5.1752, 0.0022),
-           0.25: (0.9731, 0.0933, 2.0231, 0.3514), 0.333: (1.0686, 0.0905, 1.9207, 0.4792),
-           0.5: (6.2908, 0.0, 0.0, 0.5471), 1.0: (9.4945, 10.5247, 10.2634, 0.8004)},
-}
-
-
 def thesis_row(cost: str, config: RunConfig) -> tuple | None:
-    key = "step" if isinstance(config.reference, Step) else config.reference.frequency
-    return THESIS_ROWS[cost].get(key)
+    from sma_nodes.core.thesis import thesis_row as row
+
+    return row(cost, "step" if isinstance(config.reference, Step) else
+               config.reference.frequency)
 
 
 def run_optimisation(args: argparse.Namespace, config: RunConfig):

@@ -1,4 +1,5 @@
-"""The thesis's Tables 6.1-6.3: (frequency or "step", Kp, Ki, Kd, printed normalized error)."""
+"""The thesis's Tables 6.1-6.3: (frequency or "step", Kp, Ki, Kd, printed normalized error).
+Data to compare with (the optimiser's bar, the README), never used by the model."""
 
 TABLE_6_1_J1 = [
     ("step", 4.5228, 0.094519, 0.0013198, 0.0384),
@@ -26,3 +27,11 @@ TABLE_6_3_J3 = [
     (1.0, 9.4945, 10.5247, 10.2634, 0.8004),
 ]
 TABLES = {"j1": TABLE_6_1_J1, "j2": TABLE_6_2_J2, "j3": TABLE_6_3_J3}
+
+
+def thesis_row(cost: str, frequency: float | str) -> tuple | None:
+    """(Kp, Ki, Kd, printed e_n) of the row for ``frequency`` ("step" for the step), if any."""
+    for row in TABLES[cost]:
+        if row[0] == frequency:
+            return row[1:]
+    return None
