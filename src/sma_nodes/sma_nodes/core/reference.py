@@ -6,6 +6,7 @@ process, one run through the ROS graph and one recomputed from a bag see the ver
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,8 +41,16 @@ class SquareWave(_Validated):
         return int(self.switch_times_ns()[-1])
 
     def switch_times_ns(self) -> np.ndarray:
-        """t_k = k τ / 2 for k = 0..2n, rounded to the nanosecond."""
-        return np.rint(np.arange(2 * self.cycles + 1) * (0.5e9 / self.frequency)).astype(np.int64)
+        """t_k = k τ / 2 for k = 0..2n, rounded to the nanosecond (computed once: the reference
+        node evaluates the wave at every step)."""
+        return self._switches
+
+    @functools.cached_property
+    def _switches(self) -> np.ndarray:
+        switches = np.rint(np.arange(2 * self.cycles + 1) * (0.5e9 / self.frequency))
+        switches = switches.astype(np.int64)
+        switches.flags.writeable = False
+        return switches
 
     def targets(self) -> np.ndarray:
         """r_s^k for k = 1..2n: the target of the half period that ends at t_k."""
