@@ -16,10 +16,20 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.core import CostAccumulator, Gains, RunConfig, RunResult, Trajectory
 from sma_nodes.errors import PeerTimeout, SmaError
+from sma_nodes.nodes.base import STATUS_QOS, make_executor
+from sma_nodes.nodes.config import node_parameters
+from sma_nodes.nodes.recorder import RecorderNode
 
 NODES = ("plant", "controller", "reference")
 _counter = itertools.count()
@@ -36,10 +46,6 @@ class Rig:
 
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None) -> None:
-        import rclpy
-
-        from sma_nodes.nodes.config import node_parameters
-
         self.config = config
         self.timeout = timeout
         self.namespace = namespace or f"/sma_rig_{os.getpid()}_{next(_counter)}"
@@ -52,10 +58,9 @@ class Rig:
         self.client = None
         try:
             parameters = node_parameters(config)
+            parameters["plant"]["timeout"] = timeout
             for name in NODES:
-                self._spawn(name, {**parameters[name], "executor": executor,
-                                   "timeout": timeout} if name == "plant" else
-                            {**parameters[name], "executor": executor})
+                self._spawn(name, {**parameters[name], "executor": executor})
             self.client = _Client(self)
         except BaseException:
             self.close()
@@ -101,12 +106,7 @@ class Rig:
         if self.client is not None:
             self.client.destroy()
             self.client = None
-        import rclpy
-
         rclpy.try_shutdown(context=self.context)
-
-    def exit_codes(self) -> dict[str, int | None]:
-        return {name: process.poll() for name, process in self.processes.items()}
 
     def __enter__(self) -> Rig:
         return self
@@ -119,22 +119,14 @@ class _Client:
     """In-process node that sets gains, resets and starts runs, and records them."""
 
     def __init__(self, rig: Rig) -> None:
-        from rclpy.node import Node
-        from rclpy.parameter_client import AsyncParameterClient
-        from std_msgs.msg import String
-        from std_srvs.srv import Trigger
-
-        from sma_nodes.nodes.base import STATUS_QOS, make_executor
-
         self.rig = rig
         self.node = Node("rig_client", namespace=rig.namespace, context=rig.context)
         self.executor = make_executor(rig.executor_kind, rig.context)
         self.status: dict[str, dict] = {}
+        self.wake = Future()
         for name in NODES:
             self.node.create_subscription(
-                String, f"{name}/status",
-                lambda message, name=name: self.status.__setitem__(name,
-                                                                    json.loads(message.data)),
+                String, f"{name}/status", lambda message, name=name: self.on_status(name, message),
                 STATUS_QOS)
         self.services = {(name, verb): self.node.create_client(Trigger, f"{name}/{verb}")
                          for name in NODES for verb in ("reset", "start")
@@ -143,18 +135,27 @@ class _Client:
         self.executor.add_node(self.node)
         self.recorder = None
 
-    def spin(self, until, what: str, timeout: float) -> None:
-        """Spin until ``until()`` holds; PeerTimeout naming ``what`` after ``timeout`` s."""
+    def spin(self, until, what: str, timeout: float, poll: float = 0.02) -> None:
+        """Spin until ``until()`` holds; PeerTimeout naming ``what`` after ``timeout`` s.
+
+        The executor runs uninterrupted for ``poll`` seconds between checks (the recorder's
+        callbacks must not wait on Python checks); a finished run wakes it early.
+        """
         deadline = time.monotonic() + timeout
         while not until():
             if time.monotonic() > deadline:
                 raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
             self.rig.check_processes()
-            self.executor.spin_once(timeout_sec=0.05)
+            if self.wake.done():
+                self.wake = Future()
+            self.executor.spin_until_future_complete(self.wake, timeout_sec=poll)
+
+    def on_status(self, name: str, message) -> None:
+        self.status[name] = json.loads(message.data)
+        if self.status[name]["state"] in ("done", "failed") and not self.wake.done():
+            self.wake.set_result(True)
 
     def call(self, name: str, verb: str) -> str:
-        from std_srvs.srv import Trigger
-
         client = self.services[(name, verb)]
         self.spin(client.service_is_ready, f"the {name} node's {verb} service", self.rig.timeout)
         future = client.call_async(Trigger.Request())
@@ -165,8 +166,6 @@ class _Client:
         return response.message
 
     def set_gains(self, gains: Gains) -> None:
-        from rclpy.parameter import Parameter
-
         self.spin(lambda: self.parameters.services_are_ready(),
                   "the controller's parameter services", self.rig.timeout)
         future = self.parameters.set_parameters([Parameter("kp", value=gains.kp),
@@ -197,8 +196,6 @@ class _Client:
                    if not s.topic_name.startswith("/parameter_events"))
 
     def run(self, gains: Gains, bag: str | Path | None) -> RunResult:
-        from sma_nodes.nodes.recorder import RecorderNode
-
         config = self.rig.config.with_gains(gains)
         scratch = None
         if bag is None:
@@ -232,7 +229,7 @@ class _Client:
                 return state == "done" and self.recorder.pending() == 0 and (
                     self.recorder.counts[topics.CURRENT] == len(self.recorder.clock_times))
 
-            self.spin(finished, "the run to finish", timeout=1e9)
+            self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
             wall = time.perf_counter() - started
         finally:
             self.executor.remove_node(self.recorder)

@@ -25,7 +25,7 @@ RECORDED = {CLOCK: CLOCK_TYPE, **SIGNALS}
 
 # QoS of the rig's data topics (and of /clock): the single definition, used by every node and
 # written into bags as the offered QoS profile.
-DATA_QOS = {"history": "keep_last", "depth": 1000, "reliability": "reliable",
+DATA_QOS = {"history": "keep_all", "depth": 1000, "reliability": "reliable",
             "durability": "volatile"}
 STATUS_QOS = {"history": "keep_last", "depth": 1, "reliability": "reliable",
               "durability": "transient_local"}

@@ -97,5 +97,5 @@ def node_parameters(config: RunConfig, mode: str = "lockstep") -> dict[str, dict
         "plant": {**ref, **scheme, **limits, **wire, "mode": mode},
         "controller": {"kp": config.gains.kp, "ki": config.gains.ki, "kd": config.gains.kd,
                        **limits, "dt": config.scheme.dt, **sim},
-        "reference": {**ref, "dt": config.scheme.dt, **sim},
+        "reference": {**ref, **scheme, **sim},
     }

@@ -32,6 +32,9 @@ class PlantNode(RigNode):
         self.validate(self.current_values())
         self.mode = self.param("mode")
         self.plant = Plant(config.wire_from(self.current_values()))
+        self.limits = config.limits_from(self.current_values())
+        self.add_post_set_parameters_callback(
+            lambda _p: setattr(self, "limits", config.limits_from(self.current_values())))
         self.contraction_pub = self.create_publisher(Float64, topics.CONTRACTION, DATA_QOS)
         self.temperature_pub = self.create_publisher(Float64, topics.TEMPERATURE, DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, DATA_QOS)
@@ -55,7 +58,7 @@ class PlantNode(RigNode):
 
     def clean_current(self, value: float) -> float:
         """NaN/±inf -> 0 A (no heating), below/above the limits -> clamped; warn once per kind."""
-        low, high = self.param("current_min"), self.param("current_max")
+        low, high = self.limits.low, self.limits.high
         if not math.isfinite(value):
             self.warn_once("nonfinite", f"current {value!r} A is not finite: using 0 A")
             return 0.0

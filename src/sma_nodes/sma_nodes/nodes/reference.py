@@ -1,7 +1,10 @@
 """``reference``: publishes ``reference`` (mm), the square wave of eq. 6.1 or a step.
 
-Lockstep: one value per ``/clock`` tick, r(t) at the tick's sim time. Realtime: a wall-clock
-timer at ``dt`` publishing r(time since the run started, by ``~/start``).
+Lockstep: the node builds the run's step grid (the same ``Scheme.grid`` as the plant, from the
+same ``scheme``/``dt`` parameters) and, on ``/clock`` tick k, publishes r for sample k+1 (and, on
+tick 0, r for sample 0 first). The reference is thus one sample ahead and off the critical path
+plant -> controller -> plant. A tick that is not on the grid fails the run with a message.
+Realtime: a wall-clock timer at ``dt`` publishing r(time since ``~/start``).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ class ReferenceNode(RigNode):
         super().__init__("reference")
         config.declare_mode(self)
         config.declare_reference(self)
-        self.declare("dt", 1e-3, "realtime mode: publishing period, s", 1e-5, 10.0)
+        config.declare_scheme(self)
         self.validate(self.current_values())
         self.mode = self.param("mode")
         self.add_post_set_parameters_callback(lambda _p: self.rebuild())
@@ -39,12 +42,19 @@ class ReferenceNode(RigNode):
 
     def validate(self, values: dict) -> None:
         config.reference_from(values)
+        config.scheme_from(values)
 
     def rebuild(self) -> None:
-        self.reference = config.reference_from(self.current_values())
+        """The reference and, for lockstep, its values on the run's grid."""
+        values = self.current_values()
+        self.reference = config.reference_from(values)
+        self.t_ns, _ = config.scheme_from(values).grid(self.reference)
+        self.r = self.reference.values(self.t_ns).tolist()
+        self.k = 0
 
     def on_reset(self, _request, response):
         self.started = None
+        self.k = 0
         self.set_state("idle", "reset")
         response.success, response.message = True, f"reference: {self.reference}"
         return response
@@ -57,7 +67,18 @@ class ReferenceNode(RigNode):
 
     def on_clock(self, message: Clock) -> None:
         t_ns = message.clock.sec * 1_000_000_000 + message.clock.nanosec
-        self.pub.publish(Float64(data=float(self.reference.values(t_ns))))
+        k = self.k
+        if k >= len(self.t_ns) or t_ns != self.t_ns[k]:
+            expected = f"{self.t_ns[k]} ns" if k < len(self.t_ns) else "the end of the run"
+            self.set_state("failed", f"/clock tick {t_ns} ns is not sample {k} of the grid "
+                           f"({expected}): do scheme/dt/reference match the plant's?")
+            self.get_logger().error(self.detail)
+            return
+        if k == 0:
+            self.pub.publish(Float64(data=self.r[0]))
+        if k + 1 < len(self.r):
+            self.pub.publish(Float64(data=self.r[k + 1]))
+        self.k = k + 1
 
     def realtime_step(self) -> None:
         if self.started is not None:
