@@ -160,3 +160,68 @@ def test_nodes_shut_down_cleanly_on_signals(start_node, executor, sig):
     time.sleep(2.0)
     assert all(n.process.poll() is None for n in nodes)
     assert [n.stop(sig, timeout=10) for n in nodes] == [0, 0, 0]
+
+
+def test_two_rigs_side_by_side_in_one_domain(domain):
+    """Two rigs, each under its own namespace with its own /clock, run at the same time and
+    each equals its in-process run."""
+    import threading
+
+    configs = [CONFIG, RunConfig(SquareWave(0.5, 2), Gains(6.2908, 0.0, 0.0))]
+    rigs = [Rig(c) for c in configs]
+    results: dict[int, object] = {}
+    try:
+        threads = [threading.Thread(target=lambda i=i: results.__setitem__(i, rigs[i].run()))
+                   for i in range(2)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(timeout=120)
+        assert set(results) == {0, 1}
+        for i, config in enumerate(configs):
+            assert_same_run(results[i], config)
+    finally:
+        for rig in rigs:
+            rig.close()
+
+
+def test_realtime_mode_steps_on_wall_clock(ros, start_node):
+    """Realtime: the same nodes on 100 Hz timers holding the last input; the wire heats as the
+    in-process run does (not to the digit: inputs are sampled by wall-clock timers)."""
+    from std_msgs.msg import Float64, String
+    from std_srvs.srv import Trigger
+
+    from sma_nodes.core import Scheme
+    from sma_nodes.nodes.base import DATA_QOS, STATUS_QOS
+
+    context, executor = ros
+    common = {"mode": "realtime", "dt": 0.01}
+    step = {"reference": "step", "duration": 3.0}
+    start_node("plant", {**common, **step, "scheme": "fd"})
+    start_node("controller", {**common, "kp": 4.5228, "ki": 0.094519, "kd": 0.0013198})
+    start_node("reference", {**common, **step})
+    node = rclpy_node(context, "probe")
+    executor.add_node(node)
+    status, contraction = {}, []
+    node.create_subscription(String, "/plant/status",
+                             lambda m: status.update(json.loads(m.data)), STATUS_QOS)
+    node.create_subscription(Float64, "contraction", lambda m: contraction.append(m.data),
+                             DATA_QOS)
+    clients = {name: node.create_client(Trigger, f"/{name}/start")
+               for name in ("reference", "plant")}
+    spin_until(executor, lambda: all(c.service_is_ready() for c in clients.values())
+               and node.count_publishers("current") >= 1
+               and status.get("subscriptions", {}).get("/current", 0) >= 1, what="realtime rig")
+    time.sleep(0.5)
+    for client in clients.values():
+        future = client.call_async(Trigger.Request())
+        spin_until(executor, future.done, what="start")
+    began = time.monotonic()
+    spin_until(executor, lambda: status.get("state") == "done", timeout=20, what="the run")
+    elapsed = time.monotonic() - began
+    assert 2.5 < elapsed < 6.0  # 300 steps of 10 ms, on the wall clock
+    assert status["steps"] == 300 and "overruns" in status
+    local = simulate(RunConfig(Step(3.0), Gains(4.5228, 0.094519, 0.0013198),
+                               Scheme("fd", dt=0.01)), keep_trajectory=True)
+    assert contraction[-1] == pytest.approx(local.trajectory.contraction[-1], abs=1.0)
+    assert max(contraction) > 6.0
