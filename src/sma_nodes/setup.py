@@ -9,6 +9,7 @@ NODES = {
     "controller": "sma_nodes.nodes.controller:main",
     "reference": "sma_nodes.nodes.reference:main",
     "recorder": "sma_nodes.nodes.recorder:main",
+    "replay": "sma_nodes.nodes.replay:main",
 }
 
 setup(

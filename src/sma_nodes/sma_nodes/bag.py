@@ -407,6 +407,35 @@ def read_bag(path: str | Path, allow_truncated: bool = False) -> Bag:
                chunks, truncated, unread)
 
 
+REPLAY_ORDER = (topics.CLOCK, topics.CONTRACTION, topics.TEMPERATURE, topics.REFERENCE,
+                topics.CURRENT)  # within one step: the order a lockstep run publishes in
+
+
+def timeline(bag: Bag, keys: list[str]) -> tuple[np.ndarray, np.ndarray, list[bytes]]:
+    """The selected rig topics merged in time order (ties in ``REPLAY_ORDER``): log times,
+    index into ``keys`` of each message, and its CDR payload."""
+    times, which, payloads = [], [], []
+    for index, key in enumerate(keys):
+        channel = bag.topic(key)
+        if channel.other:
+            raise BagError(f"{bag.path}: topic {channel.topic} has messages that are not "
+                           "12-byte CDR payloads; replay handles the rig's topics only")
+        raw = np.concatenate(channel.payload)
+        framed = np.empty(len(raw), dtype=[("cdr", "V4"), ("value", "V8")])
+        framed["cdr"] = np.frombuffer(CDR_LE, dtype="V4")[0]
+        framed["value"] = raw
+        blob = framed.tobytes()
+        payloads.extend(blob[k:k + 12] for k in range(0, len(blob), 12))
+        times.append(channel.times())
+        which.append(np.full(len(raw), index))
+    t = np.concatenate(times) if times else np.empty(0, np.int64)
+    w = np.concatenate(which) if which else np.empty(0, np.int64)
+    rank = np.array([REPLAY_ORDER.index(k) if k in REPLAY_ORDER else len(REPLAY_ORDER)
+                     for k in keys])
+    order = np.lexsort((rank[w], t)) if len(t) else np.empty(0, np.int64)
+    return t[order], w[order], [payloads[i] for i in order.tolist()]
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """Costs of a recorded run and what they were computed from."""

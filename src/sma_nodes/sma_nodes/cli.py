@@ -274,6 +274,25 @@ def cmd_main(args: argparse.Namespace) -> int:
     return 0 if agree else 1
 
 
+# ---------------------------------------------------------------- replay
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from sma_nodes.bag import read_bag
+    from sma_nodes.nodes import replay
+
+    read_bag(args.bag)  # a broken bag fails here, with its one-line message
+    ros_args = ["--ros-args", "-p", f"bag:={args.bag}", "-p", f"rate:={float(args.rate)!r}",
+                "-p", f"wait_for_subscribers:={args.wait_for}",
+                "-p", f"timeout:={float(args.timeout)!r}"]
+    if args.topics:
+        ros_args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
+    if args.remap:
+        ros_args += ["-p", "remap:=[" + ",".join(f"'{r}'" for r in args.remap) + "]"]
+    if args.namespace:
+        ros_args += ["-r", f"__ns:={args.namespace}"]
+    return replay.main(["sma-rig-replay", *ros_args])
+
+
 # ---------------------------------------------------------------- entry point
 
 def build_parser() -> argparse.ArgumentParser:
@@ -307,6 +326,20 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("bag", help="bag folder or its .mcap file")
     ev.add_argument("--json", action="store_true")
     ev.set_defaults(handler=cmd_evaluate)
+
+    rep = commands.add_parser("replay", help="publish a recorded run's topics and /clock")
+    rep.add_argument("bag", help="bag folder or its .mcap file")
+    rep.add_argument("--rate", type=float, default=1.0,
+                     help="1 = recorded pace, 10 = ten times faster, 0 = as fast as possible")
+    rep.add_argument("--topics", nargs="+", metavar="TOPIC",
+                     help="rig topics to publish (default all: /clock reference current "
+                     "contraction temperature)")
+    rep.add_argument("--remap", action="append", metavar="FROM:=TO")
+    rep.add_argument("--namespace", help="publish under this namespace")
+    rep.add_argument("--wait-for", type=int, default=1,
+                     help="start when every topic has this many subscribers")
+    rep.add_argument("--timeout", type=float, default=10.0)
+    rep.set_defaults(handler=cmd_replay)
 
     opt = commands.add_parser("optimise", help="optimal PID gains for one cost and reference")
     add_run_arguments(opt, gains=False)

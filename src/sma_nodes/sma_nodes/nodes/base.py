@@ -153,6 +153,19 @@ def make_executor(kind: str, context=None):
     return SingleThreadedExecutor(context=context)
 
 
+def install_signal_handlers() -> rclpy.task.Future:
+    """SIGINT and SIGTERM complete the returned future (instead of rclpy's handlers)."""
+    done = rclpy.task.Future()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        if not done.done():
+            done.set_result(signum)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return done
+
+
 def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -> int:
     """``main()`` of a node: init, spin until SIGINT/SIGTERM, destroy, shut down.
 
@@ -163,14 +176,7 @@ def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
     node = None
-    done = rclpy.task.Future()
-
-    def on_signal(signum: int, _frame: object) -> None:
-        if not done.done():
-            done.set_result(signum)
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    done = install_signal_handlers()
     try:
         node = node_class()
         executor = make_executor(node.declare(
