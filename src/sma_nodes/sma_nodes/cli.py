@@ -186,12 +186,14 @@ def thesis_row(cost: str, config: RunConfig) -> tuple | None:
 
 def run_optimisation(args: argparse.Namespace, config: RunConfig):
     from sma_nodes.core.optimise import optimise, starting_points
+    from sma_nodes.core.parallel import RunPool
+    from sma_nodes.core.simulate import RunCost
 
-    given = [tuple(map(float, s.split(","))) for s in args.start] if args.start else []
+    try:
+        given = [tuple(map(float, s.split(","))) for s in args.start] if args.start else []
+    except ValueError:
+        raise UsageError(f"--start takes KP,KI,KD, got {args.start}") from None
     starts = starting_points(args.starts, args.seed, given)
-
-    def evaluate(gains: Gains) -> float:
-        return simulate(config.with_gains(gains)).costs.value(args.cost)
 
     def progress(result) -> None:
         if not args.json:
@@ -200,8 +202,10 @@ def run_optimisation(args: argparse.Namespace, config: RunConfig):
                   f"after {result.evaluations} runs (kp={g.kp:.5g}, ki={g.ki:.5g}, "
                   f"kd={g.kd:.5g})", file=sys.stderr, flush=True)
 
-    return optimise(evaluate, starts, method=args.method, max_evaluations=args.max_evaluations,
-                    seed=args.seed, on_start=progress)
+    with RunPool(args.workers) as pool:
+        return optimise(RunCost(config, args.cost), starts, method=args.method,
+                        max_evaluations=args.max_evaluations, seed=args.seed,
+                        on_start=progress, pool=pool)
 
 
 def cmd_optimise(args: argparse.Namespace) -> int:
@@ -272,6 +276,34 @@ def cmd_main(args: argparse.Namespace) -> int:
                  f"{result.wall_time_s:.1f} s")
     print("\n".join(lines))
     return 0 if agree else 1
+
+
+# ---------------------------------------------------------------- study
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from sma_nodes.core.study import run_study
+    from sma_nodes.report import write_report
+
+    e_star = dict.fromkeys(("j1", "j2", "j3"), args.e_star) if args.e_star else None
+
+    def progress(row, result) -> None:
+        if not args.json:
+            print(f"  {row.cost.upper()} {row.frequency}: start done, cost {result.cost:.6g}",
+                  file=sys.stderr, flush=True)
+
+    study = run_study(starts=args.starts, seed=args.seed, cycles=args.cycles,
+                      workers=args.workers, e_star=e_star, progress=progress)
+    report = write_report(study, Path(args.out), cycles=args.cycles)
+    summary = {"report": str(report), "wall_time_s": study.wall_time_s, "runs": study.runs,
+               "rows": len(study.rows), "meets_bar": all(r.meets_bar for r in study.rows),
+               "beats_printed": sum(r.beats_printed for r in study.rows)}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"report: {report} ({study.runs} runs in {study.wall_time_s:.1f} s; every row "
+              f"{'meets' if summary['meets_bar'] else 'does NOT meet'} the bar; "
+              f"{summary['beats_printed']}/{len(study.rows)} rows beat the printed e_n)")
+    return 0
 
 
 # ---------------------------------------------------------------- replay
@@ -348,6 +380,18 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--json", action="store_true")
     opt.set_defaults(handler=cmd_optimise)
 
+    st = commands.add_parser("study", help="re-optimise Tables 6.1-6.3, cross-evaluate, "
+                             "bandwidths, report with plots")
+    st.add_argument("--out", default="report", help="report folder")
+    st.add_argument("--starts", type=int, default=8)
+    st.add_argument("--seed", type=int, default=1)
+    st.add_argument("--cycles", type=int, default=5)
+    st.add_argument("--workers", type=int, default=None)
+    st.add_argument("--e-star", type=float, default=None,
+                    help="e* of the bandwidth for every cost (default 0.5 J1, 0.05 J2/J3)")
+    st.add_argument("--json", action="store_true")
+    st.set_defaults(handler=cmd_study)
+
     job = commands.add_parser("main", help="the main job: optimise, verify through the graph "
                               "with a bag, evaluate the bag, compare with the thesis")
     add_run_arguments(job, gains=False)
@@ -372,6 +416,8 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--method", choices=METHODS, default="nelder-mead")
     group.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
                        help="per start (fminsearch: 200 x 3)")
+    group.add_argument("--workers", type=int, default=None,
+                       help="worker processes for the starts (default: one per core)")
 
 
 def cmd_rig(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
+from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.params import Gains
 from sma_nodes.errors import ParameterError
 
@@ -71,21 +72,35 @@ def nelder_mead(evaluate: Callable[[Gains], float], start: Sequence[float],
                        count[0], bool(result.success))
 
 
+@dataclass(frozen=True)
+class _Search:
+    """One Nelder-Mead search as a picklable task for a worker process."""
+
+    evaluate: Callable[[Gains], float]
+    max_evaluations: int
+
+    def __call__(self, start: Sequence[float]) -> StartResult:
+        return nelder_mead(self.evaluate, start, self.max_evaluations)
+
+
 def optimise(evaluate: Callable[[Gains], float], starts: Sequence[Sequence[float]],
              method: str = "nelder-mead", max_evaluations: int = MAX_EVALUATIONS,
              seed: int | None = None,
-             on_start: Callable[[StartResult], None] | None = None) -> OptimiseResult:
+             on_start: Callable[[StartResult], None] | None = None,
+             pool: RunPool | None = None) -> OptimiseResult:
     """Best of the searches from every start (or one global search for differential
-    evolution, within [0, 2 x RANDOM_START_HIGH])."""
+    evolution, within [0, 2 x RANDOM_START_HIGH]). With a ``pool`` the starts run in
+    parallel (``evaluate`` must then be picklable, e.g. a ``RunCost``); results are the same."""
     if method not in METHODS:
         raise ParameterError("method", method, f"must be one of {list(METHODS)}")
     began = time.perf_counter()
     results: list[StartResult] = []
     if method == "nelder-mead":
-        for start in starts:
-            results.append(nelder_mead(evaluate, start, max_evaluations))
+        search = _Search(evaluate, max_evaluations)
+        for result in (pool.map(search, starts) if pool else map(search, starts)):
+            results.append(result)
             if on_start:
-                on_start(results[-1])
+                on_start(result)
     else:
         count = [0]
 

@@ -163,3 +163,19 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
 def run_cost(config: RunConfig, cost: str, normalized: bool = False) -> float:
     """The cost of one run (what the optimiser minimises)."""
     return simulate(config).costs.value(cost, normalized)
+
+
+@dataclass(frozen=True)
+class RunCost:
+    """gains -> cost of a run of ``config`` with those gains: the in-process objective of the
+    optimiser (a picklable callable, so that worker processes can evaluate it)."""
+
+    config: RunConfig
+    cost: str
+    normalized: bool = False
+
+    def __call__(self, gains: Gains) -> float:
+        return run_cost(self.config.with_gains(gains), self.cost, self.normalized)
+
+    def costs(self, gains: Gains) -> Costs:
+        return simulate(self.config.with_gains(gains)).costs

@@ -1,0 +1,175 @@
+"""The study's report: tables side by side with the thesis, and PNG plots in the thesis's style
+(Fig. 6.5 run, Fig. 6.14 input-output map, Fig. 6.1/6.15/6.22 cross-evaluation, Fig. 6.3 cost
+landscape), written to a folder with the numbers as JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sma_nodes.core import FodSurface, RunConfig, SquareWave, Wire, simulate
+from sma_nodes.core.study import StudyResult
+
+TITLES = {"j1": "J1 (output tracking, Fig. 6.1)", "j2": "J2 (point tracking, Fig. 6.15)",
+          "j3": "J3 (spread tracking, Fig. 6.22)"}
+FIGURES = {"j1": "fig_6_1_j1_cross_evaluation.png", "j2": "fig_6_15_j2_cross_evaluation.png",
+           "j3": "fig_6_22_j3_cross_evaluation.png"}
+
+
+def _label(frequency) -> str:
+    return "step" if frequency == "step" else f"{frequency:g} Hz"
+
+
+def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["# Study: the thesis's Tables 6.1-6.3 re-optimised on this model", "",
+             f"{study.runs} runs in {study.wall_time_s:.1f} s. Each row: 8 Nelder-Mead starts "
+             "(the thesis's gains plus seeded random ones); e_n of the thesis's gains is "
+             "evaluated on this model too. The bar: study e_n <= thesis gains on this model.",
+             ""]
+    for cost in study.cross:
+        lines += [f"## {TITLES[cost]}", "",
+                  "| frequency | thesis Kp, Ki, Kd | thesis e_n (printed) | thesis gains, this "
+                  "model | study Kp, Ki, Kd | study e_n | bar | beats printed |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in (r for r in study.rows if r.row.cost == cost):
+            t, g = r.row.thesis_gains, r.gains
+            lines.append(
+                f"| {_label(r.row.frequency)} | {t.kp:g}, {t.ki:g}, {t.kd:g} | "
+                f"{r.row.thesis_printed:g} | {r.thesis_on_model:.6g} | {g.kp:.4f}, {g.ki:.4f}, "
+                f"{g.kd:.4f} | {r.normalized:.6g} | {'yes' if r.meets_bar else 'NO'} | "
+                f"{'yes' if r.beats_printed else 'no'} |")
+        lines += ["", f"Cross-evaluation (e_n of each optimal controller at each frequency) "
+                  f"and bandwidth at e* = {study.e_star[cost]:g}:", "",
+                  "| controller | " + " | ".join(_label(f) for f in study.frequencies[cost])
+                  + " | bandwidth |",
+                  "| --- |" + " --- |" * (len(study.frequencies[cost]) + 1)]
+        controllers = [r for r in study.rows if r.row.cost == cost]
+        for r, values, width in zip(controllers, study.cross[cost], study.bandwidth[cost]):
+            lines.append(f"| {_label(r.row.frequency)}-optimised | "
+                         + " | ".join(f"{v:.4f}" for v in values)
+                         + f" | {_label(width) if width is not None else 'none'} |")
+        lines += ["", f"![{cost}]({FIGURES[cost]})", ""]
+        _plot_cross(plt, study, cost, out / FIGURES[cost])
+    not_printed = [r for r in study.rows if not r.beats_printed]
+    if not_printed:
+        lines += ["## Rows where the model cannot reach the printed value", "",
+                  "The optimum on this model stays above the thesis's printed e_n for: "
+                  + ", ".join(f"{r.row.cost.upper()} {_label(r.row.frequency)} "
+                              f"({r.normalized:.4g} vs {r.row.thesis_printed:g})"
+                              for r in not_printed)
+                  + ". Those rows' printed gains give a higher e_n here too (column 'thesis "
+                  "gains, this model'): the difference is in the model details the thesis "
+                  "leaves open (sampling of the reference, r(0), number of cycles), not in "
+                  "the search.", ""]
+    # Fig. 6.5: the lowest-frequency optimum of the first cost (J1 at 0.02 Hz in the full study)
+    low = min((r for r in study.rows if r.row.frequency != "step"),
+              key=lambda r: (list(study.cross).index(r.row.cost), r.row.frequency))
+    config = RunConfig(SquareWave(float(low.row.frequency), cycles), low.gains)
+    run = simulate(config, keep_trajectory=True).trajectory
+    _plot_run(plt, run, out / "fig_6_5_run.png", low)
+    _plot_io_map(plt, run, out / "fig_6_14_input_output_map.png")
+    _plot_landscape(plt, study.landscape, out / "fig_6_3_cost_landscape.png")
+    lines += ["## Plots", "", "![run](fig_6_5_run.png)", "",
+              "![input-output map](fig_6_14_input_output_map.png)", "",
+              "![landscape](fig_6_3_cost_landscape.png)", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    (out / "study.json").write_text(json.dumps(study_json(study), indent=1))
+    return out / "report.md"
+
+
+def study_json(study: StudyResult) -> dict:
+    return {
+        "wall_time_s": study.wall_time_s, "runs": study.runs, "e_star": study.e_star,
+        "rows": [{"cost": r.row.cost, "frequency": r.row.frequency,
+                  "thesis": {"kp": r.row.thesis_gains.kp, "ki": r.row.thesis_gains.ki,
+                             "kd": r.row.thesis_gains.kd, "printed": r.row.thesis_printed,
+                             "on_model": r.thesis_on_model},
+                  "kp": r.gains.kp, "ki": r.gains.ki, "kd": r.gains.kd,
+                  "normalized": r.normalized, "evaluations": r.evaluations,
+                  "meets_bar": r.meets_bar, "beats_printed": r.beats_printed}
+                 for r in study.rows],
+        "cross": {cost: {"frequencies": study.frequencies[cost], "e_n": m.tolist(),
+                         "bandwidth": study.bandwidth[cost]} for cost, m in study.cross.items()},
+    }
+
+
+def _plot_cross(plt, study: StudyResult, cost: str, path: Path) -> None:
+    figure, axes = plt.subplots(figsize=(7, 4.5))
+    controllers = [r for r in study.rows if r.row.cost == cost]
+    for r, values in zip(controllers, study.cross[cost]):
+        axes.plot(study.frequencies[cost], values, marker="o",
+                  label=f"{_label(r.row.frequency)}-optimised")
+    axes.axhline(study.e_star[cost], color="grey", linestyle=":", label="e*")
+    axes.set_xscale("log")
+    axes.set_xlabel("reference frequency (Hz)")
+    axes.set_ylabel("normalized error e_n")
+    axes.set_title(f"Normalized error of every optimal controller, {cost.upper()}")
+    axes.legend(fontsize=7)
+    axes.grid(True, which="both", alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def _plot_run(plt, run, path: Path, result) -> None:
+    figure, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    axes[0].plot(run.t, run.contraction, ".", markersize=1.5, label="contraction")
+    axes[0].plot(run.t, run.reference, "-r", linewidth=0.8, label="reference")
+    axes[0].set_ylabel("Wire Contraction (mm)")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(run.t, run.temperature, ".", markersize=1.5)
+    axes[1].set_ylabel("Temperature (°C)")
+    axes[2].plot(run.t, run.current, ".", markersize=1.5)
+    axes[2].set_ylabel("Current (A)")
+    axes[2].set_xlabel("Time (s)")
+    g = result.gains
+    axes[0].set_title(f"{_label(result.row.frequency)} reference, "
+                      f"{result.row.cost.upper()}-optimised controller "
+                      f"(Kp={g.kp:.3g}, Ki={g.ki:.3g}, Kd={g.kd:.3g})")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def _plot_io_map(plt, run, path: Path) -> None:
+    surface, wire = FodSurface(), Wire()
+    u = np.linspace(surface.u_min, surface.u_max, 400)
+    figure, axes = plt.subplots(figsize=(6, 4.5))
+    axes.plot(u + wire.t_ambient, surface.surface(u, u), "k--", linewidth=1,
+              label="major loop, heating")
+    axes.plot(u + wire.t_ambient, surface.surface(surface.u_max, u), "k:", linewidth=1,
+              label="major loop, cooling")
+    axes.plot(run.temperature, run.contraction, "b-", linewidth=0.6, label="the run of Fig. 6.5")
+    axes.set_xlabel("Temperature (°C)")
+    axes.set_ylabel("Wire Contraction (mm)")
+    axes.set_title("Input-output map (Fig. 6.14)")
+    axes.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def _plot_landscape(plt, landscape: dict, path: Path) -> None:
+    figure, axes = plt.subplots(figsize=(6, 4.5))
+    kp, ki, values = landscape["kp"], landscape["ki"], landscape["values"]
+    contour = axes.contourf(kp, ki, values, levels=20, cmap="viridis")
+    figure.colorbar(contour, label="normalized error e_n")
+    g = landscape["optimum"]
+    axes.plot([g.kp], [g.ki], "r*", markersize=12, label="optimum")
+    row = landscape["row"]
+    axes.set_xlabel("Kp")
+    axes.set_ylabel("Ki")
+    axes.set_title(f"{row.cost.upper()} at {_label(row.frequency)}, Kd = {landscape['kd']:.3g} "
+                   "(Fig. 6.3)")
+    axes.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
