@@ -306,6 +306,22 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- bench
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from sma_nodes.bench import run_bench
+
+    figures = run_bench(quick=args.quick,
+                        log=(lambda *a: None) if args.json else
+                        (lambda text: print(text, file=sys.stderr, flush=True)))
+    if args.json:
+        print_json(figures)
+    else:
+        for key, value in figures.items():
+            print(f"{key:28s} {value:.6g}" if isinstance(value, float) else f"{key:28s} {value}")
+    return 0
+
+
 # ---------------------------------------------------------------- replay
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -391,6 +407,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="e* of the bandwidth for every cost (default 0.5 J1, 0.05 J2/J3)")
     st.add_argument("--json", action="store_true")
     st.set_defaults(handler=cmd_study)
+
+    bench = commands.add_parser("bench", help="measure speed and memory on this machine")
+    bench.add_argument("--quick", action="store_true", help="skip the study and the 1-hour run")
+    bench.add_argument("--json", action="store_true")
+    bench.set_defaults(handler=cmd_bench)
 
     job = commands.add_parser("main", help="the main job: optimise, verify through the graph "
                               "with a bag, evaluate the bag, compare with the thesis")

@@ -61,22 +61,25 @@ class CostAccumulator:
         y = np.asarray(y, dtype=float)
         if not len(t_ns):
             return
-        if self._last is not None:
-            t_ns = np.concatenate([[self._last[0]], t_ns])
-            r = np.concatenate([[self._last[1]], r])
-            y = np.concatenate([[self._last[2]], y])
-        if np.any(np.diff(t_ns) <= 0):
-            raise SmaError("cost samples are not in strictly increasing time order")
         dt = np.diff(t_ns) * 1e-9
         error2 = (r - y) ** 2
-        self._error_integral += float(np.sum(0.5 * (error2[1:] + error2[:-1]) * dt))
         r2 = r * r
-        self._energy += float(np.sum(0.5 * (r2[1:] + r2[:-1]) * dt))
+        if self._last is not None:  # the interval from the previous chunk's last sample
+            t0, r0, y0 = self._last
+            gap = (int(t_ns[0]) - t0) * 1e-9
+            if gap <= 0 or (len(dt) and dt.min() <= 0):
+                raise SmaError("cost samples are not in strictly increasing time order")
+            self._error_integral += 0.5 * ((r0 - y0) ** 2 + float(error2[0])) * gap
+            self._energy += 0.5 * (r0 * r0 + float(r2[0])) * gap
+        elif len(dt) and dt.min() <= 0:
+            raise SmaError("cost samples are not in strictly increasing time order")
+        self._error_integral += 0.5 * float(np.dot(error2[1:] + error2[:-1], dt))
+        self._energy += 0.5 * float(np.dot(r2[1:] + r2[:-1], dt))
         if len(self._switches):
             index = np.searchsorted(t_ns, self._switches)
             hit = (index < len(t_ns)) & (t_ns[np.minimum(index, len(t_ns) - 1)] == self._switches)
             self._switch_y[hit] = y[index[hit]]
-        self.samples += len(t_ns) - (self._last is not None)
+        self.samples += len(t_ns)
         self._last = (int(t_ns[-1]), float(r[-1]), float(y[-1]))
 
     def result(self) -> Costs:
