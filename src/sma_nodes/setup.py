@@ -10,6 +10,7 @@ NODES = {
     "reference": "sma_nodes.nodes.reference:main",
     "recorder": "sma_nodes.nodes.recorder:main",
     "replay": "sma_nodes.nodes.replay:main",
+    "optimiser": "sma_nodes.nodes.optimiser:main",
 }
 
 setup(

@@ -185,39 +185,38 @@ def thesis_row(cost: str, config: RunConfig) -> tuple | None:
 
 
 def run_optimisation(args: argparse.Namespace, config: RunConfig):
-    from sma_nodes.core.optimise import optimise, starting_points
-    from sma_nodes.core.parallel import RunPool
-    from sma_nodes.core.simulate import RunCost
+    from sma_nodes.optimiser import OptimiseSettings
+    from sma_nodes.optimiser import run_optimisation as run
 
     try:
         given = [tuple(map(float, s.split(","))) for s in args.start] if args.start else []
     except ValueError:
         raise UsageError(f"--start takes KP,KI,KD, got {args.start}") from None
-    starts = starting_points(args.starts, args.seed, given)
+    settings = OptimiseSettings(
+        cost=args.cost, starts=args.starts, seed=args.seed, given=given, method=args.method,
+        max_evaluations=args.max_evaluations, backend=getattr(args, "backend", "inproc"),
+        journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
+        executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0))
+    report = ((lambda text: None) if args.json else
+              (lambda text: print(text, file=sys.stderr, flush=True)))
+    return run(config, settings, report)
 
-    def progress(result) -> None:
-        if not args.json:
-            g = result.gains
-            print(f"  start {tuple(round(v, 4) for v in result.start)}: {result.cost:.6g} "
-                  f"after {result.evaluations} runs (kp={g.kp:.5g}, ki={g.ki:.5g}, "
-                  f"kd={g.kd:.5g})", file=sys.stderr, flush=True)
 
-    with RunPool(args.workers) as pool:
-        return optimise(RunCost(config, args.cost), starts, method=args.method,
-                        max_evaluations=args.max_evaluations, seed=args.seed,
-                        on_start=progress, pool=pool)
+def time_stamp(prefix: str) -> str:
+    import time
+
+    return time.strftime(f"{prefix}_%Y%m%d_%H%M%S")
 
 
 def cmd_optimise(args: argparse.Namespace) -> int:
     config = config_from_args(args, gains=Gains(0.0, 0.0, 0.0))
-    if args.backend != "inproc":
-        raise UsageError("--backend graph: the graph optimiser is not available yet; use inproc")
     result = run_optimisation(args, config)
     final = simulate(config.with_gains(result.gains)).costs
     row = thesis_row(args.cost, config)
     summary = {"kp": result.gains.kp, "ki": result.gains.ki, "kd": result.gains.kd,
                "cost": result.cost, "normalized": final.value(args.cost, True),
                "evaluations": result.evaluations, "wall_time_s": result.wall_time_s,
+               "reused_from_journal": result.reused,
                "cost_function": args.cost, "method": args.method,
                "reference": config.reference.describe(), "backend": args.backend}
     if row:
@@ -239,7 +238,6 @@ def cmd_optimise(args: argparse.Namespace) -> int:
 def cmd_main(args: argparse.Namespace) -> int:
     """Optimise one frequency in process, verify the optimum through the ROS graph with the
     run recorded to bags/, evaluate that bag offline, print all next to the thesis's row."""
-    import time
 
     from sma_nodes.bag import evaluate_bag
     from sma_nodes.rig import run_graph
@@ -250,7 +248,7 @@ def cmd_main(args: argparse.Namespace) -> int:
     result = run_optimisation(args, config)
     best = config.with_gains(result.gains)
     local = simulate(best)
-    bag = Path(args.bag_dir) / time.strftime(f"main_{args.cost}_%Y%m%d_%H%M%S")
+    bag = Path(args.bag_dir) / time_stamp(f"main_{args.cost}")
     print(f"2. verifying through the ROS graph (3 node processes), recording {bag}", flush=True)
     graph = run_graph(best, bag=bag, executor=args.executor, timeout=args.timeout)
     print(f"3. evaluating {bag} offline", flush=True)
@@ -392,7 +390,14 @@ def build_parser() -> argparse.ArgumentParser:
     opt = commands.add_parser("optimise", help="optimal PID gains for one cost and reference")
     add_run_arguments(opt, gains=False)
     add_optimise_arguments(opt)
-    opt.add_argument("--backend", choices=("inproc", "graph"), default="inproc")
+    opt.add_argument("--backend", choices=("inproc", "graph"), default="inproc",
+                     help="graph: every evaluation is a rig run through ROS, recorded, and its "
+                     "cost read back from the bag")
+    opt.add_argument("--bag-dir", default="bags", help="graph backend: where the bags go")
+    opt.add_argument("--executor", choices=("events", "single"), default="events")
+    opt.add_argument("--timeout", type=float, default=10.0)
+    opt.add_argument("--journal", metavar="PATH", help="record every evaluation; an "
+                     "interrupted optimisation resumes from it")
     opt.add_argument("--json", action="store_true")
     opt.set_defaults(handler=cmd_optimise)
 
@@ -420,7 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     job.add_argument("--bag-dir", default="bags", help="where the verification bag goes")
     job.add_argument("--executor", choices=("events", "single"), default="events")
     job.add_argument("--timeout", type=float, default=10.0)
-    job.set_defaults(handler=cmd_main, json=False)
+    job.set_defaults(handler=cmd_main, json=False, backend="inproc", journal=None)
     return parser
 
 

@@ -45,11 +45,17 @@ class Rig:
     """Three node processes under a private namespace plus an in-process client/recorder."""
 
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
-                 namespace: str | None = None, log_dir: Path | None = None) -> None:
+                 namespace: str | None = None, log_dir: Path | None = None,
+                 spawn: bool = True) -> None:
+        """``spawn=False`` attaches to plant/controller/reference nodes already running under
+        ``namespace`` (started with ``ros2 run``) instead of starting them."""
         self.config = config
         self.timeout = timeout
-        self.namespace = namespace or f"/sma_rig_{os.getpid()}_{next(_counter)}"
+        self.namespace = namespace or (f"/sma_rig_{os.getpid()}_{next(_counter)}" if spawn
+                                       else "/")
         self.executor_kind = executor
+        # a spawned rig gets a /clock of its own; attached nodes keep theirs
+        self.clock_topic = f"{self.namespace}/clock" if spawn else topics.CLOCK
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="sma_rig_logs_"))
         self.processes: dict[str, subprocess.Popen] = {}
         self.context = rclpy.Context()
@@ -59,7 +65,7 @@ class Rig:
         try:
             parameters = node_parameters(config)
             parameters["plant"]["timeout"] = timeout
-            for name in NODES:
+            for name in NODES if spawn else ():
                 self._spawn(name, {**parameters[name], "executor": executor})
             self.client = _Client(self)
         except BaseException:
@@ -75,10 +81,6 @@ class Rig:
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - owned by the process
         self.processes[name] = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
                                                 stdin=subprocess.DEVNULL)
-
-    @property
-    def clock_topic(self) -> str:
-        return f"{self.namespace}/clock"
 
     def check_processes(self) -> None:
         for name, process in self.processes.items():
@@ -251,6 +253,27 @@ class _Client:
     def destroy(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
+
+
+class GraphCost:
+    """gains -> cost of a run through the ROS graph, recorded to a bag and read back from it:
+    the optimiser's graph backend (same interface as the in-process ``RunCost``)."""
+
+    def __init__(self, rig: Rig, cost: str, bag_dir: str | Path) -> None:
+        self.rig = rig
+        self.cost = cost
+        self.bag_dir = Path(bag_dir)
+        self.count = 0
+
+    def __call__(self, gains: Gains) -> float:
+        from sma_nodes.bag import evaluate_bag
+
+        self.count += 1
+        bag = self.bag_dir / f"evaluation_{self.count:05d}"
+        if bag.exists():
+            shutil.rmtree(bag)  # left by an interrupted optimisation that is being resumed
+        self.rig.run(gains, bag=bag)
+        return evaluate_bag(bag).costs.value(self.cost)
 
 
 def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",

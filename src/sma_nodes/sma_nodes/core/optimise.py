@@ -40,6 +40,7 @@ class OptimiseResult:
     evaluations: int
     wall_time_s: float
     starts: list[StartResult] = field(default_factory=list)
+    reused: int = 0  # evaluations answered from a journal
 
 
 def starting_points(starts: int, seed: int | None,

@@ -43,6 +43,9 @@ class RunConfig:
         return replace(self, gains=gains)
 
 
+TRAJECTORY_FIELDS = ("t_ns", "reference", "contraction", "temperature", "current")
+
+
 @dataclass
 class Trajectory:
     """Samples of a run: time (ns), reference, contraction (mm), temperature (°C), current (A).
@@ -66,8 +69,7 @@ class Trajectory:
     @staticmethod
     def concatenate(parts: list[Trajectory]) -> Trajectory:
         return Trajectory(*(np.concatenate([getattr(p, name) for p in parts])
-                            for name in ("t_ns", "reference", "contraction", "temperature",
-                                         "current")))
+                            for name in TRAJECTORY_FIELDS))
 
 
 @dataclass
@@ -121,7 +123,6 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
     costs = CostAccumulator(config.reference)
     kept: list[Trajectory] = []
     steps = 0
-    last_t = 0
 
     def emit(part: Trajectory) -> None:
         costs.feed(part.t_ns, part.reference, part.contraction)
@@ -130,6 +131,7 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
         if sink is not None:
             sink(part)
 
+    pending: Trajectory | None = None  # the last chunk: its final sample still needs a current
     for t_ns, rk4, r in grid_chunks(config.scheme, config.reference, chunk_steps):
         m = len(rk4)
         y = np.empty(m + 1)
@@ -146,15 +148,14 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
                                      temperature[done:], current[done:])
             if done < m:
                 pre.grow()
-        emit(Trajectory(t_ns[:m], r[:m], y[:m], temperature[:m], current[:m]))
+        if pending is not None:  # its final sample is this chunk's first
+            emit(Trajectory(*(getattr(pending, name)[:-1] for name in TRAJECTORY_FIELDS)))
+        pending = Trajectory(t_ns, r, y, temperature, current)
         steps += m
-        last_t = int(t_ns[-1])
     # the controller also answers the last sample, so every signal has N+1 samples
-    r_last = float(config.reference.values(last_t))
-    i_last = pid.step(r_last, plant.contraction, last_t)
-    emit(Trajectory(np.array([last_t], dtype=np.int64), np.array([r_last]),
-                    np.array([plant.contraction]), np.array([plant.temperature]),
-                    np.array([i_last])))
+    last_t = int(pending.t_ns[-1])
+    pending.current[-1] = pid.step(float(pending.reference[-1]), plant.contraction, last_t)
+    emit(pending)
     return RunResult(costs=costs.result(), steps=steps, sim_time_s=last_t * 1e-9,
                      wall_time_s=time.perf_counter() - start,
                      trajectory=Trajectory.concatenate(kept) if keep_trajectory else None)

@@ -1,0 +1,122 @@
+"""``optimiser``: finds the PID gains that minimise J1, J2 or J3 for a reference, by
+Nelder-Mead (thesis coefficients) from several starts, and publishes its progress.
+
+Backends: ``graph`` drives the rig's plant/controller/reference nodes running under
+``rig_namespace`` (each evaluation: gains set on the controller's parameters, run reset and
+started through the services, recorded to a bag, cost read back from it); ``inproc`` runs the
+same evaluations in process. Publishes ``~/progress`` (JSON per evaluation) and ``~/result``
+(JSON, latched), then exits. With ``journal`` set, an interrupted optimisation resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import rclpy
+from std_msgs.msg import String
+
+from sma_nodes.core import Gains, RunConfig
+from sma_nodes.core.costs import COSTS
+from sma_nodes.core.optimise import MAX_EVALUATIONS, METHODS
+from sma_nodes.errors import SmaError
+from sma_nodes.nodes import config
+from sma_nodes.nodes.base import STATUS_QOS, RigNode, install_signal_handlers
+from sma_nodes.optimiser import BACKENDS, OptimiseSettings, run_optimisation
+
+
+class Interrupted(SmaError):
+    """SIGINT/SIGTERM during an optimisation (its journal keeps what was done)."""
+
+
+class OptimiserNode(RigNode):
+    def __init__(self) -> None:
+        super().__init__("optimiser")
+        config.declare_reference(self)
+        config.declare_scheme(self)
+        self.declare("cost", "j1", "cost to minimise", choices=COSTS)
+        self.declare("backend", "graph", "graph (runs through the rig's nodes) or inproc",
+                     choices=BACKENDS)
+        self.declare("rig_namespace", "/", "graph backend: namespace of the running rig")
+        self.declare("starts", 8, "number of starting points", 1, 10_000)
+        self.declare("seed", 1, "seed of the random starting points", 0, 2**31 - 1)
+        self.declare("start", [0.0], "given starting points, flattened kp,ki,kd,kp,ki,kd,...; "
+                     "[0.0] for none")
+        self.declare("method", "nelder-mead", "search method", choices=METHODS)
+        self.declare("max_evaluations", MAX_EVALUATIONS, "evaluations per start", 1, 1_000_000)
+        self.declare("journal", "", "journal file to record and resume from ('' for none)")
+        self.declare("bag_dir", "bags", "graph backend: folder of the evaluation bags")
+        self.declare("timeout", 10.0, "graph backend: seconds to wait for a rig node", 0.1, 3600.0)
+        self.validate(self.current_values())
+        self.progress_pub = self.create_publisher(String, "~/progress", STATUS_QOS)
+        self.result_pub = self.create_publisher(String, "~/result", STATUS_QOS)
+
+    def validate(self, values: dict) -> None:
+        config.reference_from(values)
+        config.scheme_from(values)
+        flat = list(values["start"])
+        if flat != [0.0] and len(flat) % 3:
+            raise SmaError(f"start = {flat}: needs kp,ki,kd triples")
+        self.settings(values)
+
+    def settings(self, values: dict) -> OptimiseSettings:
+        flat = list(values["start"])
+        given = [] if flat == [0.0] else [tuple(flat[k:k + 3]) for k in range(0, len(flat), 3)]
+        for point in given:
+            Gains(*point)
+        return OptimiseSettings(
+            cost=values["cost"], starts=values["starts"], seed=values["seed"], given=given,
+            method=values["method"], max_evaluations=values["max_evaluations"],
+            backend=values["backend"], journal=values["journal"] or None,
+            bag_dir=values["bag_dir"], timeout=values["timeout"],
+            rig_namespace=values["rig_namespace"])
+
+    def optimise(self, stop) -> dict:
+        values = self.current_values()
+        run_config = RunConfig(config.reference_from(values), Gains(0.0, 0.0, 0.0),
+                               config.scheme_from(values))
+
+        def on_update(progress: dict) -> None:
+            if stop.done():
+                raise Interrupted("interrupted; the journal keeps the evaluations done so far")
+            self.progress_pub.publish(String(data=json.dumps(progress)))
+
+        self.set_state("running", f"optimising {values['cost']}")
+        result = run_optimisation(run_config, self.settings(values),
+                                  report=lambda text: self.get_logger().info(text.strip()),
+                                  on_update=on_update)
+        summary = {"kp": result.gains.kp, "ki": result.gains.ki, "kd": result.gains.kd,
+                   "cost": result.cost, "evaluations": result.evaluations,
+                   "reused_from_journal": result.reused, "wall_time_s": result.wall_time_s,
+                   "backend": values["backend"]}
+        self.result_pub.publish(String(data=json.dumps(summary)))
+        self.set_state("done", f"best cost {result.cost:.6g}")
+        self.get_logger().info(f"optimum: {summary}")
+        return summary
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args if args is not None else sys.argv,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop = install_signal_handlers()
+    node = None
+    try:
+        node = OptimiserNode()
+        node.optimise(stop)
+    except Interrupted as error:
+        print(f"optimiser: {error}", file=sys.stderr)
+        return 130
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        return 130
+    except SmaError as error:
+        print(f"optimiser: error: {error}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
