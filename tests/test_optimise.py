@@ -93,3 +93,10 @@ def test_optimise_command_json():
     for key in ("kp", "ki", "kd", "cost", "normalized", "evaluations", "wall_time_s"):
         assert key in data
     assert data["thesis"]["kp"] == 1.1477
+
+
+def test_printed_values_compare_at_their_printed_precision():
+    from sma_nodes.core.thesis import at_most_printed
+
+    assert at_most_printed(1e-8, "0.0000") and at_most_printed(0.000227, "0.0002")
+    assert not at_most_printed(0.00026, "0.0002") and not at_most_printed(0.0036, "0.0035252")

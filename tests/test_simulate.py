@@ -20,13 +20,15 @@ def row(table, frequency):
 @pytest.mark.parametrize("frequency, rel", [(0.05, 0.2), (0.125, 0.02)])
 def test_table_6_2_j2_rows(frequency, rel):
     _, kp, ki, kd, printed = row(TABLE_6_2_J2, frequency)
-    assert run(frequency, (kp, ki, kd)).costs.j2_normalized == pytest.approx(printed, rel=rel)
+    result = run(frequency, (kp, ki, kd)).costs.j2_normalized
+    assert result == pytest.approx(float(printed), rel=rel)
 
 
 @pytest.mark.parametrize("frequency", [0.02, 0.05, 0.25])
 def test_table_6_1_j1_rows(frequency):
     _, kp, ki, kd, printed = row(TABLE_6_1_J1, frequency)
-    assert run(frequency, (kp, ki, kd)).costs.j1_normalized == pytest.approx(printed, rel=0.02)
+    result = run(frequency, (kp, ki, kd)).costs.j1_normalized
+    assert result == pytest.approx(float(printed), rel=0.02)
 
 
 def test_schemes_agree_as_in_table_5_4():

@@ -37,13 +37,13 @@ def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
     for cost in study.cross:
         lines += [f"## {TITLES[cost]}", "",
                   "| frequency | thesis Kp, Ki, Kd | thesis e_n (printed) | thesis gains, this "
-                  "model | study Kp, Ki, Kd | study e_n | bar | beats printed |",
+                  "model | study Kp, Ki, Kd | study e_n | bar | beats printed (at its precision) |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- |"]
         for r in (r for r in study.rows if r.row.cost == cost):
             t, g = r.row.thesis_gains, r.gains
             lines.append(
                 f"| {_label(r.row.frequency)} | {t.kp:g}, {t.ki:g}, {t.kd:g} | "
-                f"{r.row.thesis_printed:g} | {r.thesis_on_model:.6g} | {g.kp:.4f}, {g.ki:.4f}, "
+                f"{r.row.thesis_printed_text} | {r.thesis_on_model:.6g} | {g.kp:.4f}, {g.ki:.4f}, "
                 f"{g.kd:.4f} | {r.normalized:.6g} | {'yes' if r.meets_bar else 'NO'} | "
                 f"{'yes' if r.beats_printed else 'no'} |")
         lines += ["", f"Cross-evaluation (e_n of each optimal controller at each frequency) "
@@ -63,7 +63,7 @@ def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
         lines += ["## Rows where the model cannot reach the printed value", "",
                   "The optimum on this model stays above the thesis's printed e_n for: "
                   + ", ".join(f"{r.row.cost.upper()} {_label(r.row.frequency)} "
-                              f"({r.normalized:.4g} vs {r.row.thesis_printed:g})"
+                              f"({r.normalized:.4g} vs {r.row.thesis_printed_text})"
                               for r in not_printed)
                   + ". Those rows' printed gains give a higher e_n here too (column 'thesis "
                   "gains, this model'): the difference is in the model details the thesis "
@@ -90,7 +90,7 @@ def study_json(study: StudyResult) -> dict:
         "wall_time_s": study.wall_time_s, "runs": study.runs, "e_star": study.e_star,
         "rows": [{"cost": r.row.cost, "frequency": r.row.frequency,
                   "thesis": {"kp": r.row.thesis_gains.kp, "ki": r.row.thesis_gains.ki,
-                             "kd": r.row.thesis_gains.kd, "printed": r.row.thesis_printed,
+                             "kd": r.row.thesis_gains.kd, "printed": r.row.thesis_printed_text,
                              "on_model": r.thesis_on_model},
                   "kp": r.gains.kp, "ki": r.gains.ki, "kd": r.gains.kd,
                   "normalized": r.normalized, "evaluations": r.evaluations,

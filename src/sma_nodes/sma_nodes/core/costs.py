@@ -73,8 +73,9 @@ class CostAccumulator:
             self._energy += 0.5 * (r0 * r0 + float(r2[0])) * gap
         elif len(dt) and dt.min() <= 0:
             raise SmaError("cost samples are not in strictly increasing time order")
-        self._error_integral += 0.5 * float(np.dot(error2[1:] + error2[:-1], dt))
-        self._energy += 0.5 * float(np.dot(r2[1:] + r2[:-1], dt))
+        # plain sums, not np.dot: BLAS threads would fight the worker processes for the cores
+        self._error_integral += 0.5 * float(np.sum((error2[1:] + error2[:-1]) * dt))
+        self._energy += 0.5 * float(np.sum((r2[1:] + r2[:-1]) * dt))
         if len(self._switches):
             index = np.searchsorted(t_ns, self._switches)
             hit = (index < len(t_ns)) & (t_ns[np.minimum(index, len(t_ns) - 1)] == self._switches)

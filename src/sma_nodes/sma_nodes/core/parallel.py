@@ -11,6 +11,8 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
 
 def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -29,6 +31,9 @@ class RunPool:
         if self.workers <= 1 or len(items) <= 1:
             return map(function, items)
         if self._executor is None:
+            # one process per core: keep numpy's BLAS in each worker to a single thread
+            for name in BLAS_THREADS:
+                os.environ.setdefault(name, "1")
             self._executor = ProcessPoolExecutor(
                 self.workers, mp_context=multiprocessing.get_context("spawn"))
         chunk = max(1, len(items) // (4 * self.workers))

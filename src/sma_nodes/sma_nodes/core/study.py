@@ -21,7 +21,7 @@ from sma_nodes.core.params import Gains
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.schedule import Scheme
 from sma_nodes.core.simulate import RunConfig, RunCost, simulate
-from sma_nodes.core.thesis import TABLES
+from sma_nodes.core.thesis import TABLES, at_most_printed
 
 E_STAR = {"j1": 0.5, "j2": 0.05, "j3": 0.05}  # default e* of the bandwidth, per cost
 
@@ -31,7 +31,11 @@ class Row:
     cost: str
     frequency: float | str  # "step" for the step row of Table 6.1
     thesis_gains: Gains
-    thesis_printed: float
+    thesis_printed_text: str  # as printed, e.g. "0.0002"
+
+    @property
+    def thesis_printed(self) -> float:
+        return float(self.thesis_printed_text)
 
     def config(self, cycles: int, scheme: Scheme, gains: Gains | None = None) -> RunConfig:
         reference = (Step(50.0) if self.frequency == "step"
@@ -54,7 +58,7 @@ class RowResult:
 
     @property
     def beats_printed(self) -> bool:
-        return self.normalized <= self.row.thesis_printed
+        return at_most_printed(self.normalized, self.row.thesis_printed_text)
 
 
 @dataclass
@@ -97,7 +101,7 @@ class _Evaluate:
 
     def __call__(self, item: tuple[str, Gains, float | str]) -> float:
         cost, gains, frequency = item
-        row = Row(cost, frequency, gains, float("nan"))
+        row = Row(cost, frequency, gains, "nan")
         return simulate(row.config(self.cycles, self.scheme)).costs.value(cost, True)
 
 
