@@ -166,34 +166,59 @@ def install_signal_handlers() -> rclpy.task.Future:
     return done
 
 
-def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -> int:
-    """``main()`` of a node: init, spin until SIGINT/SIGTERM, destroy, shut down.
+class Interrupted(SmaError):
+    """SIGINT/SIGTERM ended a node's job early (exit status 130)."""
 
-    rclpy's own signal handlers are replaced by Python ones that complete a future: the events
-    executor otherwise ignores SIGTERM. The node's steady timer returns control to Python
-    regularly, so the handlers run even while the executor waits.
-    """
+
+def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
+          body: Callable[[RigNode, rclpy.task.Future], int | None]) -> int:
+    """init, build the node, run ``body(node, stop)``, destroy the node, shut down. Errors of
+    this package end with one line and status 2."""
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
+    stop = install_signal_handlers()
     node = None
-    done = install_signal_handlers()
+    label = node_class.__name__.removesuffix("Node").lower()
     try:
         node = node_class()
-        executor = make_executor(node.declare(
-            "executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events "
-            "(EventsExecutor, faster)", choices=("single", "events"), read_only=True))
-        executor.add_node(node)
-        while not done.done() and rclpy.ok():
-            # with no timeout the events executor never returns (nor serves services)
-            executor.spin_until_future_complete(done, timeout_sec=1.0)
-        executor.shutdown()
+        return body(node, stop) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        return 0
+    except Interrupted as error:
+        print(f"{label}: {error}", file=sys.stderr)
+        return 130
     except SmaError as error:
-        print(f"{node_class.__name__}: error: {error}", file=sys.stderr)
+        print(f"{label}: error: {error}", file=sys.stderr)
         return 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+
+
+def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -> int:
+    """``main()`` of a node that serves until SIGINT/SIGTERM.
+
+    rclpy's own signal handlers are replaced by Python ones that complete a future: the events
+    executor otherwise ignores SIGTERM. The node's steady timer returns control to Python
+    regularly, so the handlers run even while the executor waits.
+    """
+
+    def spin(node: RigNode, stop: rclpy.task.Future) -> None:
+        executor = make_executor(node.declare(
+            "executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events "
+            "(EventsExecutor, faster)", choices=("single", "events"), read_only=True))
+        executor.add_node(node)
+        while not stop.done() and rclpy.ok():
+            # with no timeout the events executor never returns (nor serves services)
+            executor.spin_until_future_complete(stop, timeout_sec=1.0)
+        executor.shutdown()
+
+    return _main(node_class, args, spin)
+
+
+def run_task(node_class: Callable[..., RigNode],
+             task: Callable[[RigNode, rclpy.task.Future], int | None],
+             args: Sequence[str] | None = None) -> int:
+    """``main()`` of a node that does one job and exits (``task`` checks ``stop``)."""
+    return _main(node_class, args, task)

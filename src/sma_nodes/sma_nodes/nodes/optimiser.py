@@ -11,9 +11,7 @@ same evaluations in process. Publishes ``~/progress`` (JSON per evaluation) and 
 from __future__ import annotations
 
 import json
-import sys
 
-import rclpy
 from std_msgs.msg import String
 
 from sma_nodes.core import Gains, RunConfig
@@ -21,12 +19,8 @@ from sma_nodes.core.costs import COSTS
 from sma_nodes.core.optimise import MAX_EVALUATIONS, METHODS
 from sma_nodes.errors import SmaError
 from sma_nodes.nodes import config
-from sma_nodes.nodes.base import STATUS_QOS, RigNode, install_signal_handlers
+from sma_nodes.nodes.base import STATUS_QOS, Interrupted, RigNode, run_task
 from sma_nodes.optimiser import BACKENDS, OptimiseSettings, run_optimisation
-
-
-class Interrupted(SmaError):
-    """SIGINT/SIGTERM during an optimisation (its journal keeps what was done)."""
 
 
 class OptimiserNode(RigNode):
@@ -96,26 +90,7 @@ class OptimiserNode(RigNode):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv,
-               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    stop = install_signal_handlers()
-    node = None
-    try:
-        node = OptimiserNode()
-        node.optimise(stop)
-    except Interrupted as error:
-        print(f"optimiser: {error}", file=sys.stderr)
-        return 130
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        return 130
-    except SmaError as error:
-        print(f"optimiser: error: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_task(OptimiserNode, lambda node, stop: node.optimise(stop) and None, args)
 
 
 if __name__ == "__main__":

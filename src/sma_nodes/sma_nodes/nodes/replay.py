@@ -9,18 +9,17 @@ Parameters: ``bag`` (folder or .mcap), ``rate``, ``topics`` (rig topics to publi
 
 from __future__ import annotations
 
-import sys
 import time
 
-import rclpy
 from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from sma_nodes import topics
 from sma_nodes.bag import read_bag, timeline
-from sma_nodes.errors import BagError, ParameterError, SmaError
-from sma_nodes.nodes.base import DATA_QOS, RigNode, install_signal_handlers
+from sma_nodes.errors import ParameterError, SmaError
+from sma_nodes.nodes.base import DATA_QOS, RigNode, run_task
 
 MESSAGE_TYPES = {topics.CLOCK: Clock, **dict.fromkeys(topics.SIGNALS, Float64)}
 
@@ -91,27 +90,15 @@ class ReplayNode(RigNode):
         return len(self.payloads)
 
 
+def play(node: ReplayNode, stop) -> None:
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    node.wait_for_subscribers(executor, stop)
+    node.play(executor, stop)
+
+
 def main(args=None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv,
-               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    stop = install_signal_handlers()
-    node = None
-    try:
-        node = ReplayNode()
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
-        node.wait_for_subscribers(executor, stop)
-        node.play(executor, stop)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    except (SmaError, BagError) as error:
-        print(f"replay: error: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_task(ReplayNode, play, args)
 
 
 if __name__ == "__main__":
