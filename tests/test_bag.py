@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from commands import one_line_error, sma_rig
 
 from sma_nodes import topics
 from sma_nodes.bag import BagWriter, evaluate_bag, read_bag
@@ -132,17 +133,6 @@ def test_killed_writer_leaves_its_complete_chunks_readable(tmp_path):
     assert (np.diff(times) > 0).all() and times[0] == 0
 
 
-def sma_rig(*args):
-    return subprocess.run([sys.executable, "-m", "sma_nodes.cli", *args], capture_output=True,
-                          text=True, timeout=60)
-
-
-def one_line_error(result, fragment):
-    assert result.returncode == 2, result.stdout + result.stderr
-    assert fragment in result.stderr and "Traceback" not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-
-
 def test_evaluate_cli_on_the_sample_bag():
     result = sma_rig("evaluate", str(SAMPLE), "--json")
     data = json.loads(result.stdout)
@@ -172,7 +162,7 @@ def test_damaged_bags_give_one_line_errors(tmp_path, damage, fragment):
         path.write_bytes(data)
     else:
         shutil.rmtree(bag)
-    one_line_error(sma_rig("evaluate", str(bag)), fragment)
+    one_line_error(sma_rig("evaluate", str(bag), ok=False), fragment)
 
 
 def test_bag_missing_a_topic_is_an_error(tmp_path):
@@ -187,7 +177,7 @@ def test_bag_missing_a_topic_is_an_error(tmp_path):
         writer.write(topics.CLOCK, t, clock)
         writer.write(topics.CONTRACTION, t, y)
     writer.close()
-    one_line_error(sma_rig("evaluate", str(tmp_path / "bag")), "no topic 'reference'")
+    one_line_error(sma_rig("evaluate", str(tmp_path / "bag"), ok=False), "no topic 'reference'")
 
 
 def test_writer_refuses_to_overwrite_a_bag(tmp_path):

@@ -1,13 +1,12 @@
 """``sma-rig bench --quick`` reports every figure (their values are measurements, not asserted)."""
 
 import json
-import subprocess
-import sys
+
+from commands import sma_rig
 
 
 def test_bench_quick_reports_the_figures(domain):
-    out = subprocess.run([sys.executable, "-m", "sma_nodes.cli", "bench", "--quick", "--json"],
-                         capture_output=True, text=True, timeout=600, check=True)
+    out = sma_rig("bench", "--quick", "--json", timeout=900)
     figures = json.loads(out.stdout)
     for key in ("scalar_steps_per_s", "first_call_s", "parallel_runs_per_s",
                 "graph_steps_per_s_single", "graph_steps_per_s_events",

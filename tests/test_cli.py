@@ -2,18 +2,9 @@
 
 import csv
 import json
-import shutil
-import subprocess
-import sys
 
 import pytest
-
-SMA_RIG = shutil.which("sma-rig") or f"{sys.executable} -m sma_nodes.cli"
-
-
-def sma_rig(*args, check=True):
-    command = SMA_RIG.split() + list(args)
-    return subprocess.run(command, capture_output=True, text=True, timeout=120, check=check)
+from commands import one_line_error, sma_rig
 
 
 def test_simulate_json_has_the_costs():
@@ -50,7 +41,4 @@ def test_simulate_writes_the_trajectory_csv(tmp_path):
     (["--latent-heat", "-1"], "Wire.latent_heat = -1.0"),
 ])
 def test_bad_arguments_give_one_line_and_status_2(args, message):
-    out = sma_rig("simulate", *args, check=False)
-    assert out.returncode == 2
-    assert message in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+    one_line_error(sma_rig("simulate", *args, ok=False), message)

@@ -2,13 +2,11 @@
 works without numba; the numerical core imports nothing from ROS."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from commands import python
 
 from sma_nodes.core import kernel
 
@@ -28,9 +26,7 @@ json.dump(out, sys.stdout)
 
 
 def run_python(code, **env):
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            env={**os.environ, **env}, timeout=300, check=True)
-    return json.loads(result.stdout)
+    return json.loads(python(code, **env).stdout)
 
 
 @pytest.mark.skipif(not kernel.HAVE_NUMBA, reason="numba is not installed")

@@ -1,11 +1,10 @@
 """Optimiser, parallel runs and the study."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from commands import sma_rig
 
 from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
 from sma_nodes.core.optimise import nelder_mead, optimise, starting_points
@@ -85,10 +84,8 @@ def study_scheme():
 
 
 def test_optimise_command_json():
-    out = subprocess.run([sys.executable, "-m", "sma_nodes.cli", "optimise", "--cost", "j1",
-                          "--frequency", "0.25", "--cycles", "2", "--starts", "2", "--seed",
-                          "1", "--max-evaluations", "40", "--json"],
-                         capture_output=True, text=True, timeout=120, check=True)
+    out = sma_rig("optimise", "--cost", "j1", "--frequency", "0.25", "--cycles", "2",
+                  "--starts", "2", "--seed", "1", "--max-evaluations", "40", "--json")
     data = json.loads(out.stdout)
     for key in ("kp", "ki", "kd", "cost", "normalized", "evaluations", "wall_time_s"):
         assert key in data

@@ -79,6 +79,37 @@ def test_invalid_parameters_are_refused_with_a_reason(ros, start_node):
     assert [v.double_value for v in future.result().values] == [1.0, 1.0]
 
 
+@pytest.mark.parametrize(("name", "parameter", "message"), [
+    ("plant", "timeout:=abc", "timeout = 'abc': must be of type float"),
+    ("plant", "dt:=0.0", "dt = 0.0: must be in [1e-05, 10]"),
+    ("plant", "scheme:=euler", "scheme = 'euler': must be one of"),
+    ("controller", "kp:=-1.0", "kp = -1.0: must be in [0, 1e+06]"),
+    ("controller", "current_max:=0.0", "CurrentLimits.high = 0.0"),
+])
+def test_invalid_start_parameters_end_the_node_with_one_line(domain, name, parameter, message):
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", f"sma_nodes.nodes.{name}", "--ros-args", "-p",
+                          parameter], capture_output=True, text=True, timeout=60)
+    lines = [line for line in out.stderr.splitlines() if "RTPS_TRANSPORT_SHM" not in line]
+    assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr
+
+
+def test_an_integer_is_taken_for_a_float_parameter(ros, start_node):
+    from rclpy.parameter_client import AsyncParameterClient
+
+    context, executor = ros
+    start_node("plant", {"timeout": 60, "dt": 1})  # as `ros2 run ... -p timeout:=60` gives
+    node = rclpy_node(context, "probe")
+    executor.add_node(node)
+    client = AsyncParameterClient(node, "/plant")
+    spin_until(executor, client.services_are_ready, what="plant parameter services")
+    future = client.get_parameters(["timeout", "dt"])
+    spin_until(executor, future.done, what="get_parameters")
+    assert [v.double_value for v in future.result().values] == [60.0, 1.0]
+
+
 def rclpy_node(context, name):
     from rclpy.node import Node
 

@@ -46,11 +46,17 @@ class Rig:
 
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
-                 spawn: bool = True) -> None:
+                 spawn: bool = True, startup_timeout: float = 60.0) -> None:
         """``spawn=False`` attaches to plant/controller/reference nodes already running under
-        ``namespace`` (started with ``ros2 run``) instead of starting them."""
+        ``namespace`` (started with ``ros2 run``) instead of starting them.
+
+        ``timeout`` bounds every wait on a peer once the nodes are up; spawned processes get
+        ``startup_timeout`` to come up first (imports and the kernel's first compilation take
+        seconds on a cold machine), and a process that dies meanwhile is reported at once.
+        """
         self.config = config
-        self.timeout = timeout
+        self.timeout = float(timeout)
+        self.ready_timeout = float(startup_timeout if spawn else timeout)
         self.namespace = namespace or (f"/sma_rig_{os.getpid()}_{next(_counter)}" if spawn
                                        else "/")
         self.executor_kind = executor
@@ -64,7 +70,7 @@ class Rig:
         self.client = None
         try:
             parameters = node_parameters(config)
-            parameters["plant"]["timeout"] = timeout
+            parameters["plant"]["timeout"] = self.timeout
             for name in NODES if spawn else ():
                 self._spawn(name, {**parameters[name], "executor": executor})
             self.client = _Client(self)
@@ -159,7 +165,8 @@ class _Client:
 
     def call(self, name: str, verb: str) -> str:
         client = self.services[(name, verb)]
-        self.spin(client.service_is_ready, f"the {name} node's {verb} service", self.rig.timeout)
+        self.spin(client.service_is_ready, f"the {name} node's {verb} service",
+                  self.rig.ready_timeout)
         future = client.call_async(Trigger.Request())
         self.spin(future.done, f"the {name} node to answer {verb}", self.rig.timeout)
         response = future.result()
@@ -169,7 +176,7 @@ class _Client:
 
     def set_gains(self, gains: Gains) -> None:
         self.spin(lambda: self.parameters.services_are_ready(),
-                  "the controller's parameter services", self.rig.timeout)
+                  "the controller's parameter services", self.rig.ready_timeout)
         future = self.parameters.set_parameters([Parameter("kp", value=gains.kp),
                                                  Parameter("ki", value=gains.ki),
                                                  Parameter("kd", value=gains.kd)])
@@ -212,7 +219,8 @@ class _Client:
             self.set_gains(gains)
             for name in ("controller", "reference", "plant"):
                 self.call(name, "reset")
-            self.spin(self.connected, "every node to discover its peers", self.rig.timeout)
+            self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
+            self.rig.ready_timeout = self.rig.timeout  # up: from now on every wait is short
             self.status.pop("plant", None)
             started = time.perf_counter()
             self.call("plant", "start")

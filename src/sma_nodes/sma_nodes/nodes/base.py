@@ -19,14 +19,16 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from sma_nodes import topics
-from sma_nodes.errors import SmaError
+from sma_nodes.errors import ParameterError, SmaError
 
 
 def qos(profile: dict) -> QoSProfile:
@@ -83,8 +85,24 @@ class RigNode(Node):
         integer = isinstance(default, int) and not isinstance(default, bool)
         if choices:
             self._choices[name] = tuple(choices)
-        self.declare_parameter(name, default, describe(description, low, high, integer,
-                                                       read_only, choices))
+        override = self._parameter_overrides.get(name)
+        if (isinstance(default, float) and override is not None
+                and override.type_ == Parameter.Type.INTEGER):
+            # ``-p timeout:=60`` means 60.0 to anyone but the YAML parser
+            self._parameter_overrides[name] = Parameter(name, value=float(override.value))
+        try:
+            self.declare_parameter(name, default, describe(description, low, high, integer,
+                                                           read_only, choices))
+        except (InvalidParameterTypeException, InvalidParameterValueException) as error:
+            value = self._parameter_overrides[name].value
+            if isinstance(error, InvalidParameterTypeException):
+                reason = f"must be of type {type(default).__name__}"
+            elif low is not None and not low <= value <= high:
+                reason = f"must be in [{low:g}, {high:g}]"
+            else:  # refused by _check_parameters, whose reason already names the value
+                reason = str(error).split("Reason: ")[-1].removesuffix(f": {name}")
+                reason = reason.removeprefix(f"{name} = {value!r}: ")
+            raise ParameterError(name, value, reason) from None
         return self.get_parameter(name).value
 
     def param(self, name: str) -> Any:
