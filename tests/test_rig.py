@@ -256,3 +256,36 @@ def test_realtime_mode_steps_on_wall_clock(ros, start_node):
                                Scheme("fd", dt=0.01)), keep_trajectory=True)
     assert contraction[-1] == pytest.approx(local.trajectory.contraction[-1], abs=1.0)
     assert max(contraction) > 6.0
+
+
+@pytest.mark.parametrize("value", [0.0, -1.5, 174.1, 1e-300, float("inf"), float("nan")])
+def test_raw_float64_payloads_are_what_rclpy_serializes(value):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64
+
+    from sma_nodes import topics
+    from sma_nodes.nodes.base import float64_of
+
+    payload = topics.float64_payload(value)
+    assert payload == serialize_message(Float64(data=value))
+    assert np.array_equal(float64_of(payload), deserialize_message(payload, Float64).data,
+                          equal_nan=True)
+    # a big-endian CDR payload (another publisher's encoding) goes through rclpy's decoder
+    big_endian = b"\x00\x00\x00\x00" + np.array([value], ">f8").tobytes()
+    assert np.array_equal(float64_of(big_endian), value, equal_nan=True)
+
+
+@pytest.mark.parametrize("t_ns", [0, 999_999_999, 1_000_000_000, 19_000_000_001, 2**31 * 10**9 - 1])
+def test_raw_clock_payloads_are_what_rclpy_serializes(t_ns):
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+
+    from sma_nodes import topics
+    from sma_nodes.nodes.base import clock_ns_of
+
+    message = Clock(clock=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9))
+    assert topics.clock_payload(t_ns) == serialize_message(message)
+    assert clock_ns_of(serialize_message(message)) == t_ns
+    with pytest.raises(ValueError, match="not a little-endian CDR Clock"):
+        topics.clock_ns(b"\x00\x01\x00\x00\x01")

@@ -23,11 +23,11 @@ import yaml
 from sma_nodes import __version__, topics
 from sma_nodes.core import Costs, RunConfig, compute_costs, reference_from_dict
 from sma_nodes.errors import BagError
+from sma_nodes.topics import CDR_LE
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_METADATA = 0x0C
-CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little endian
 RUN_METADATA = "sma_nodes.run"
 CHUNK_BYTES = 64 * 1024  # a killed recorder loses at most one chunk: ~1,500 messages
 

@@ -116,7 +116,7 @@ def _graph_figures(log) -> dict:
     from sma_nodes.rig import Rig
 
     figures = {}
-    config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346))
+    config = RunConfig(SquareWave(0.25, 4), Gains(1.1477, 0.4265, 1.346))  # 8,800 steps
     for executor in ("single", "events"):
         with Rig(config, executor=executor) as rig:
             result = rig.run()

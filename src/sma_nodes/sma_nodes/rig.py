@@ -47,8 +47,9 @@ class Rig:
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
                  spawn: bool = True, startup_timeout: float = 60.0) -> None:
-        """``spawn=False`` attaches to plant/controller/reference nodes already running under
-        ``namespace`` (started with ``ros2 run``) instead of starting them.
+        """``executor`` is the rclpy executor the node processes spin (``events`` or
+        ``single``). ``spawn=False`` attaches to plant/controller/reference nodes already
+        running under ``namespace`` (started with ``ros2 run``) instead of starting them.
 
         ``timeout`` bounds every wait on a peer once the nodes are up; spawned processes get
         ``startup_timeout`` to come up first (imports and the kernel's first compilation take
@@ -59,7 +60,6 @@ class Rig:
         self.ready_timeout = float(startup_timeout if spawn else timeout)
         self.namespace = namespace or (f"/sma_rig_{os.getpid()}_{next(_counter)}" if spawn
                                        else "/")
-        self.executor_kind = executor
         # a spawned rig gets a /clock of its own; attached nodes keep theirs
         self.clock_topic = f"{self.namespace}/clock" if spawn else topics.CLOCK
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="sma_rig_logs_"))
@@ -129,7 +129,10 @@ class _Client:
     def __init__(self, rig: Rig) -> None:
         self.rig = rig
         self.node = Node("rig_client", namespace=rig.namespace, context=rig.context)
-        self.executor = make_executor(rig.executor_kind, rig.context)
+        # the events executor whatever the nodes spin: the recorder must keep up with the run
+        # (keep-all QoS makes a lagging recorder hold the plant back), and the plain executor
+        # costs it ~1.4 ms a step against the events executor's ~0.25 ms
+        self.executor = make_executor("events", rig.context)
         self.status: dict[str, dict] = {}
         self.wake = Future()
         for name in NODES:

@@ -9,6 +9,8 @@ than lose samples (keep-last would overwrite unacknowledged ones).
 
 from __future__ import annotations
 
+import struct
+
 FLOAT64 = "std_msgs/msg/Float64"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 STATUS_TYPE = "std_msgs/msg/String"
@@ -38,6 +40,39 @@ MSG_DEFINITIONS = {
                  "int32 sec\n"
                  "uint32 nanosec\n"),
 }
+
+
+# The rig's messages travel as raw CDR payloads (rclpy's ``raw=True`` subscriptions and
+# ``publish(bytes)``): a Float64 or a Clock is 12 bytes, and skipping rclpy's message objects
+# takes about a fifth off the cost of every message in the lockstep loop.
+CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little endian
+_FLOAT64 = struct.Struct("<4sd")
+_CLOCK = struct.Struct("<4siI")
+
+
+def float64_payload(value: float) -> bytes:
+    """CDR payload of a std_msgs/Float64."""
+    return _FLOAT64.pack(CDR_LE, value)
+
+
+def float64_value(payload: bytes) -> float:
+    """The value of a std_msgs/Float64 CDR payload (ValueError if it is not one)."""
+    if len(payload) != 12 or payload[:4] != CDR_LE:
+        raise ValueError(f"not a little-endian CDR Float64: {payload[:16]!r}")
+    return _FLOAT64.unpack(payload)[1]
+
+
+def clock_payload(t_ns: int) -> bytes:
+    """CDR payload of a rosgraph_msgs/Clock at ``t_ns``."""
+    return _CLOCK.pack(CDR_LE, t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+
+
+def clock_ns(payload: bytes) -> int:
+    """The time in ns of a rosgraph_msgs/Clock CDR payload (ValueError if it is not one)."""
+    if len(payload) != 12 or payload[:4] != CDR_LE:
+        raise ValueError(f"not a little-endian CDR Clock: {payload[:16]!r}")
+    _, sec, nanosec = _CLOCK.unpack(payload)
+    return sec * 1_000_000_000 + nanosec
 
 
 def qos_yaml(profile: dict) -> str:

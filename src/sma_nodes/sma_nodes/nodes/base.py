@@ -24,8 +24,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import String
+from rosgraph_msgs.msg import Clock as ClockMessage
+from std_msgs.msg import Float64, String
 
 from sma_nodes import topics
 from sma_nodes.errors import ParameterError, SmaError
@@ -44,6 +46,23 @@ def qos(profile: dict) -> QoSProfile:
 
 DATA_QOS = qos(topics.DATA_QOS)
 STATUS_QOS = qos(topics.STATUS_QOS)
+
+
+def float64_of(raw: bytes) -> float:
+    """The value of a raw std_msgs/Float64 (rclpy's decoder for any encoding but plain CDR)."""
+    try:
+        return topics.float64_value(raw)
+    except ValueError:
+        return deserialize_message(raw, Float64).data
+
+
+def clock_ns_of(raw: bytes) -> int:
+    """The time in ns of a raw rosgraph_msgs/Clock (as ``float64_of``)."""
+    try:
+        return topics.clock_ns(raw)
+    except ValueError:
+        clock = deserialize_message(raw, ClockMessage).clock
+        return clock.sec * 1_000_000_000 + clock.nanosec
 
 
 def describe(description: str, low: float | None = None, high: float | None = None,

@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from sma_nodes import topics
 from sma_nodes.core import Pid
 from sma_nodes.nodes import config
-from sma_nodes.nodes.base import DATA_QOS, RigNode, run
+from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
 
 class ControllerNode(RigNode):
@@ -39,10 +39,12 @@ class ControllerNode(RigNode):
         self.references: deque[float] = deque()
         self.contractions: deque[float] = deque()
         self.clock: deque[int] = deque()
-        self.create_subscription(Float64, topics.REFERENCE, self.on_reference, DATA_QOS)
-        self.create_subscription(Float64, topics.CONTRACTION, self.on_contraction, DATA_QOS)
+        self.create_subscription(Float64, topics.REFERENCE, self.on_reference, DATA_QOS,
+                                 raw=True)
+        self.create_subscription(Float64, topics.CONTRACTION, self.on_contraction, DATA_QOS,
+                                 raw=True)
         if self.mode == "lockstep":
-            self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS)
+            self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS, raw=True)
         else:
             self.create_timer(self.param("dt"), self.realtime_step)
         self.create_service(Trigger, "~/reset", self.on_reset)
@@ -69,14 +71,14 @@ class ControllerNode(RigNode):
         response.message = f"controller reset, gains {self.pid.gains}"
         return response
 
-    def on_reference(self, message: Float64) -> None:
-        self.receive(self.references, "reference", message.data)
+    def on_reference(self, raw: bytes) -> None:
+        self.receive(self.references, "reference", float64_of(raw))
 
-    def on_contraction(self, message: Float64) -> None:
-        self.receive(self.contractions, "contraction", message.data)
+    def on_contraction(self, raw: bytes) -> None:
+        self.receive(self.contractions, "contraction", float64_of(raw))
 
-    def on_clock(self, message: Clock) -> None:
-        self.clock.append(message.clock.sec * 1_000_000_000 + message.clock.nanosec)
+    def on_clock(self, raw: bytes) -> None:
+        self.clock.append(clock_ns_of(raw))
         self.answer()
 
     def receive(self, queue: deque, name: str, value: float) -> None:
@@ -100,7 +102,7 @@ class ControllerNode(RigNode):
             if math.isfinite(reference) and math.isfinite(contraction):
                 current = self.pid.step(reference, contraction, t_ns)
             self.samples += 1
-            self.current_pub.publish(Float64(data=current))
+            self.current_pub.publish(topics.float64_payload(current))
 
     def realtime_step(self) -> None:
         if not (self.references and self.contractions):
@@ -111,7 +113,8 @@ class ControllerNode(RigNode):
         self.references.append(reference)
         self.contractions.append(contraction)
         now = self.get_clock().now().nanoseconds
-        self.current_pub.publish(Float64(data=self.pid.step(reference, contraction, now)))
+        current = self.pid.step(reference, contraction, now)
+        self.current_pub.publish(topics.float64_payload(current))
 
 
 def main(args=None) -> int:

@@ -14,7 +14,7 @@ from std_srvs.srv import Trigger
 from sma_nodes import topics
 from sma_nodes.core import Plant
 from sma_nodes.nodes import config
-from sma_nodes.nodes.base import DATA_QOS, RigNode, run
+from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run
 
 
 class PlantNode(RigNode):
@@ -39,7 +39,7 @@ class PlantNode(RigNode):
         self.temperature_pub = self.create_publisher(Float64, topics.TEMPERATURE, DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, DATA_QOS)
                           if self.mode == "lockstep" else None)
-        self.create_subscription(Float64, topics.CURRENT, self.on_current, DATA_QOS)
+        self.create_subscription(Float64, topics.CURRENT, self.on_current, DATA_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(Trigger, "~/stop", self.on_stop)
@@ -122,12 +122,15 @@ class PlantNode(RigNode):
     def publish_sample(self) -> None:
         t = int(self.t_ns[self.k])
         self.waiting_since = time.monotonic()
-        self.clock_pub.publish(Clock(clock=_time_msg(t)))
-        self.contraction_pub.publish(Float64(data=self.plant.contraction))
-        self.temperature_pub.publish(Float64(data=self.plant.temperature))
+        self.clock_pub.publish(topics.clock_payload(t))
+        self.publish_outputs()
 
-    def on_current(self, message: Float64) -> None:
-        current = self.clean_current(message.data)
+    def publish_outputs(self) -> None:
+        self.contraction_pub.publish(topics.float64_payload(self.plant.contraction))
+        self.temperature_pub.publish(topics.float64_payload(self.plant.temperature))
+
+    def on_current(self, raw: bytes) -> None:
+        current = self.clean_current(float64_of(raw))
         if self.state != "running":
             return
         if self.mode == "realtime":
@@ -159,17 +162,10 @@ class PlantNode(RigNode):
             self.warn_once("overrun", f"step {self.steps} ran {late * 1e3:.1f} ms late")
         self.plant.step(self.current, self.period)
         self.steps += 1
-        self.contraction_pub.publish(Float64(data=self.plant.contraction))
-        self.temperature_pub.publish(Float64(data=self.plant.temperature))
+        self.publish_outputs()
         if self.steps * self.period * 1e9 >= self.end_ns:
             self.stop_run("done", f"run {self.run_id} done", steps=self.steps,
                           overruns=self.overruns)
-
-
-def _time_msg(t_ns: int):
-    from builtin_interfaces.msg import Time
-
-    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
 
 
 def main(args=None) -> int:

@@ -17,7 +17,7 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.nodes import config
-from sma_nodes.nodes.base import DATA_QOS, RigNode, run
+from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, run
 
 
 class ReferenceNode(RigNode):
@@ -33,7 +33,8 @@ class ReferenceNode(RigNode):
         self.pub = self.create_publisher(Float64, topics.REFERENCE, DATA_QOS)
         self.started: int | None = None
         if self.mode == "lockstep":
-            self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS)
+            self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS,
+                                     raw=True)
         else:
             self.create_timer(self.param("dt"), self.realtime_step)
             self.create_service(Trigger, "~/start", self.on_start)
@@ -65,8 +66,8 @@ class ReferenceNode(RigNode):
         response.success, response.message = True, "reference started"
         return response
 
-    def on_clock(self, message: Clock) -> None:
-        t_ns = message.clock.sec * 1_000_000_000 + message.clock.nanosec
+    def on_clock(self, raw: bytes) -> None:
+        t_ns = clock_ns_of(raw)
         k = self.k
         if k >= len(self.t_ns) or t_ns != self.t_ns[k]:
             expected = f"{self.t_ns[k]} ns" if k < len(self.t_ns) else "the end of the run"
@@ -75,15 +76,15 @@ class ReferenceNode(RigNode):
             self.get_logger().error(self.detail)
             return
         if k == 0:
-            self.pub.publish(Float64(data=self.r[0]))
+            self.pub.publish(topics.float64_payload(self.r[0]))
         if k + 1 < len(self.r):
-            self.pub.publish(Float64(data=self.r[k + 1]))
+            self.pub.publish(topics.float64_payload(self.r[k + 1]))
         self.k = k + 1
 
     def realtime_step(self) -> None:
         if self.started is not None:
             t_ns = time.monotonic_ns() - self.started
-            self.pub.publish(Float64(data=float(self.reference.values(t_ns))))
+            self.pub.publish(topics.float64_payload(float(self.reference.values(t_ns))))
 
 
 def main(args=None) -> int:
