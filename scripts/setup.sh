@@ -19,6 +19,6 @@ fi
 # colcon build of the ROS workspace (ros_ws/src -> ../src)
 ( cd ros_ws && ../.venv/bin/colcon --log-base log build --base-paths src \
     --event-handlers console_cohesion- summary- >/dev/null )
-# compile the run kernel once into numba's cache, so the first node or command starts warm
-.venv/bin/python -m sma_nodes.cli simulate --frequency 0.5 --cycles 1 --json >/dev/null
+# compile every kernel once into numba's cache, so the first node or command starts warm
+.venv/bin/python -c "from sma_nodes.core.simulate import warm_up; warm_up()"
 echo "setup: .venv and ros_ws/install ready"

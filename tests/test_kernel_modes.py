@@ -61,3 +61,30 @@ def test_no_ros_import_anywhere_in_the_core():
         text = path.read_text()
         for name in ("rclpy", "std_msgs", "rosgraph_msgs", "std_srvs"):
             assert f"import {name}" not in text and f"from {name}" not in text, path
+
+
+NODE_WORK = """
+import json
+from numba.core.registry import CPUDispatcher
+from sma_nodes.core import Gains, Pid, Plant, RunConfig, Scheme, Step, kernel, simulate
+plant = Plant()
+for k in range(50):
+    plant.step(0.8, 1e-3, k % 2 == 0)
+Pid(Gains(2.0, 0.1, 0.01)).step(3.0, plant.contraction, 5_000_000)
+plant.preisach.update(70.0)
+simulate(RunConfig(Step(0.5), Gains(4.5, 0.09, 0.001), Scheme("v-rkfd")))
+stats = {name: (sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()))
+         for name, f in vars(kernel).items() if isinstance(f, CPUDispatcher)}
+print(json.dumps(stats))
+"""
+
+
+@pytest.mark.skipif(not kernel.HAVE_NUMBA, reason="numba is not installed")
+def test_after_warm_up_nodes_and_runs_compile_nothing(tmp_path):
+    """setup.sh's warm-up leaves nothing for a node or a command to compile at its start."""
+    python("from sma_nodes.core.simulate import warm_up; warm_up()",
+           NUMBA_CACHE_DIR=str(tmp_path))
+    stats = json.loads(python(NODE_WORK, NUMBA_CACHE_DIR=str(tmp_path)).stdout)
+    assert {name for name, (_hits, misses) in stats.items() if misses} == set()
+    assert {name for name, (hits, _misses) in stats.items() if hits} >= {
+        "plant_step", "pid_step", "preisach_update", "preisach_reset", "run_steps"}

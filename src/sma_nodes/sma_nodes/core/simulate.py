@@ -180,3 +180,18 @@ class RunCost:
 
     def costs(self, gains: Gains) -> Costs:
         return simulate(self.config.with_gains(gains)).costs
+
+
+def warm_up() -> None:
+    """Compile every kernel into numba's cache (or load it): a short run, the plant's and the
+    controller's single steps as the nodes take them, and a Preisach input.
+    ``scripts/setup.sh`` calls this so that the first node or command on a fresh machine does
+    not spend seconds compiling."""
+    from sma_nodes.core.reference import SquareWave
+
+    simulate(RunConfig(SquareWave(0.5, 1), Gains(1.0, 0.5, 0.1)))
+    plant = Plant()
+    for rk4 in (False, True):
+        plant.step(0.5, 1e-3, rk4)
+    Pid(Gains(1.0, 0.5, 0.1)).step(1.0, plant.contraction, 0)
+    plant.preisach.update(60.0)
