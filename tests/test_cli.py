@@ -42,3 +42,19 @@ def test_simulate_writes_the_trajectory_csv(tmp_path):
 ])
 def test_bad_arguments_give_one_line_and_status_2(args, message):
     one_line_error(sma_rig("simulate", *args, ok=False), message)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--timeout", "-5"], "timeout = -5.0: must be in [0.01, 3600] s"),
+    (["--timeout", "inf"], "timeout = inf: must be in [0.01, 3600] s"),
+    (["--executor", "multi"], "invalid choice"),
+])
+def test_bad_graph_arguments_end_before_any_node_starts(args, message):
+    for command in (["rig"], ["simulate", "--backend", "graph"]):
+        one_line_error(sma_rig(*command, *args, ok=False), message)
+
+
+@pytest.mark.parametrize("command", [["simulate"], ["optimise", "--starts", "1"]])
+def test_attach_without_the_graph_backend_is_refused(command):
+    one_line_error(sma_rig(*command, "--attach", "/rig1", ok=False),
+                   "--attach /rig1 runs through the ROS graph: add --backend graph")

@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from commands import sma_rig
 from ros_harness import spin_until
 
 from sma_nodes.core import Gains, RunConfig, SquareWave, Step, simulate
@@ -289,3 +290,30 @@ def test_raw_clock_payloads_are_what_rclpy_serializes(t_ns):
     assert clock_ns_of(serialize_message(message)) == t_ns
     with pytest.raises(ValueError, match="not a little-endian CDR Clock"):
         topics.clock_ns(b"\x00\x01\x00\x00\x01")
+
+
+def test_a_rig_attaches_to_nodes_started_separately_only_if_they_run_its_config(start_node,
+                                                                                 tmp_path):
+    namespace = "/bench_rig"
+    run = {"frequency": 0.5, "cycles": 1}
+    start_node("plant", run, namespace=namespace)
+    start_node("controller", {"use_sim_time": True}, namespace=namespace)
+    start_node("reference", {**run, "use_sim_time": True}, namespace=namespace)
+    other = RunConfig(SquareWave(0.25, 1), CONFIG.gains)
+    mismatch = r"plant frequency = 0.5 \(the run: 0.25\).*reference frequency = 0.5"
+    with Rig(other, namespace=namespace, spawn=False, timeout=30.0) as rig, pytest.raises(
+            SmaError, match=mismatch):
+        rig.run()
+    same = RunConfig(SquareWave(0.5, 1), CONFIG.gains)
+    with Rig(same, namespace=namespace, spawn=False, timeout=30.0) as rig:
+        assert_same_run(rig.run(), same)
+    # the command line's way: sma-rig rig --attach, recorded, then evaluated from the bag
+    bag = tmp_path / "attached"
+    gains = ["--kp", str(CONFIG.gains.kp), "--ki", str(CONFIG.gains.ki),
+             "--kd", str(CONFIG.gains.kd)]
+    out = sma_rig("rig", "--frequency", "0.5", "--cycles", "1", *gains, "--attach", namespace,
+                  "--bag", str(bag), "--json")
+    local = simulate(same).costs
+    assert json.loads(out.stdout)["j1"] == pytest.approx(local.j1, rel=1e-12)
+    assert json.loads(sma_rig("evaluate", str(bag), "--json").stdout)["j1"] == pytest.approx(
+        local.j1, rel=1e-12)

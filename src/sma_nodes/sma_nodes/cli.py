@@ -100,7 +100,14 @@ class CsvSink:
         self.file.close()
 
 
+def check_attach(args: argparse.Namespace) -> None:
+    if getattr(args, "attach", None) and getattr(args, "backend", "graph") != "graph":
+        raise UsageError(f"--attach {args.attach} runs through the ROS graph: add "
+                         "--backend graph")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
+    check_attach(args)
     config = config_from_args(args)
     sinks: list[Callable] = []
     csv = CsvSink(Path(args.csv)) if args.csv else None
@@ -110,7 +117,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from sma_nodes.rig import run_graph
 
         result = run_graph(config, bag=args.bag, executor=args.executor,
-                           timeout=args.timeout)
+                           timeout=args.timeout, attach=args.attach)
         if csv:
             csv(result.trajectory)
     else:
@@ -196,7 +203,8 @@ def run_optimisation(args: argparse.Namespace, config: RunConfig):
         cost=args.cost, starts=args.starts, seed=args.seed, given=given, method=args.method,
         max_evaluations=args.max_evaluations, backend=getattr(args, "backend", "inproc"),
         journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
-        executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0))
+        executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0),
+        rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None)
     report = ((lambda text: None) if args.json else
               (lambda text: print(text, file=sys.stderr, flush=True)))
     return run(config, settings, report)
@@ -209,6 +217,7 @@ def time_stamp(prefix: str) -> str:
 
 
 def cmd_optimise(args: argparse.Namespace) -> int:
+    check_attach(args)
     config = config_from_args(args, gains=Gains(0.0, 0.0, 0.0))
     result = run_optimisation(args, config)
     final = simulate(config.with_gains(result.gains)).costs
@@ -250,7 +259,8 @@ def cmd_main(args: argparse.Namespace) -> int:
     local = simulate(best)
     bag = Path(args.bag_dir) / time_stamp(f"main_{args.cost}")
     print(f"2. verifying through the ROS graph (3 node processes), recording {bag}", flush=True)
-    graph = run_graph(best, bag=bag, executor=args.executor, timeout=args.timeout)
+    graph = run_graph(best, bag=bag, executor=args.executor, timeout=args.timeout,
+                      attach=args.attach)
     print(f"3. evaluating {bag} offline", flush=True)
     offline = evaluate_bag(bag)
     name = args.cost
@@ -352,10 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--bag", metavar="PATH", help="record the run as a rosbag2/MCAP bag")
     sim.add_argument("--backend", choices=("inproc", "graph"), default="inproc",
                      help="in process, or through the ROS graph (separate node processes)")
-    sim.add_argument("--executor", choices=("events", "single"), default="events",
-                     help="rclpy executor of the graph backend's nodes")
-    sim.add_argument("--timeout", type=float, default=10.0,
-                     help="graph backend: seconds to wait for a peer before giving up")
+    add_graph_arguments(sim)
     sim.set_defaults(handler=cmd_simulate)
 
     rig = commands.add_parser("rig", help="one run through the ROS graph (three node "
@@ -364,8 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--json", action="store_true")
     rig.add_argument("--csv", metavar="PATH")
     rig.add_argument("--bag", metavar="PATH", help="bag folder (default bags/rig_<time>)")
-    rig.add_argument("--executor", choices=("events", "single"), default="events")
-    rig.add_argument("--timeout", type=float, default=10.0)
+    add_graph_arguments(rig)
     rig.set_defaults(handler=cmd_rig, backend="graph")
 
     ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag")
@@ -394,8 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="graph: every evaluation is a rig run through ROS, recorded, and its "
                      "cost read back from the bag")
     opt.add_argument("--bag-dir", default="bags", help="graph backend: where the bags go")
-    opt.add_argument("--executor", choices=("events", "single"), default="events")
-    opt.add_argument("--timeout", type=float, default=10.0)
+    add_graph_arguments(opt)
     opt.add_argument("--journal", metavar="PATH", help="record every evaluation; an "
                      "interrupted optimisation resumes from it")
     opt.add_argument("--json", action="store_true")
@@ -423,10 +428,20 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(job, gains=False)
     add_optimise_arguments(job)
     job.add_argument("--bag-dir", default="bags", help="where the verification bag goes")
-    job.add_argument("--executor", choices=("events", "single"), default="events")
-    job.add_argument("--timeout", type=float, default=10.0)
+    add_graph_arguments(job)
     job.set_defaults(handler=cmd_main, json=False, backend="inproc", journal=None)
     return parser
+
+
+def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("through the ROS graph")
+    group.add_argument("--executor", choices=("events", "single"), default="events",
+                       help="rclpy executor of the node processes")
+    group.add_argument("--timeout", type=float, default=10.0,
+                       help="seconds to wait for a peer before giving up")
+    group.add_argument("--attach", metavar="NAMESPACE",
+                       help="run on plant/controller/reference nodes already running under "
+                       "NAMESPACE (started with the run's parameters) instead of starting them")
 
 
 def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:

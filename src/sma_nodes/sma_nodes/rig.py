@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
 import shutil
 import signal
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from rclpy.node import Node
-from rclpy.parameter import Parameter
+from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from std_msgs.msg import String
@@ -26,7 +27,7 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.core import CostAccumulator, Gains, RunConfig, RunResult, Trajectory
-from sma_nodes.errors import PeerTimeout, SmaError
+from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
 from sma_nodes.nodes.base import STATUS_QOS, make_executor
 from sma_nodes.nodes.config import node_parameters
 from sma_nodes.nodes.recorder import RecorderNode
@@ -55,7 +56,14 @@ class Rig:
         ``startup_timeout`` to come up first (imports and the kernel's first compilation take
         seconds on a cold machine), and a process that dies meanwhile is reported at once.
         """
+        for name, value in (("timeout", timeout), ("startup_timeout", startup_timeout)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value)
+                    and 0.01 <= value <= 3600):
+                raise ParameterError(name, value, "must be in [0.01, 3600] s")
+        if executor not in ("events", "single"):
+            raise ParameterError("executor", executor, "must be 'events' or 'single'")
         self.config = config
+        self.attached = not spawn
         self.timeout = float(timeout)
         self.ready_timeout = float(startup_timeout if spawn else timeout)
         self.namespace = namespace or (f"/sma_rig_{os.getpid()}_{next(_counter)}" if spawn
@@ -145,6 +153,29 @@ class _Client:
         self.parameters = AsyncParameterClient(self.node, f"{rig.namespace}/controller")
         self.executor.add_node(self.node)
         self.recorder = None
+        self.checked = not rig.attached
+
+    def check_attached(self) -> None:
+        """Nodes started elsewhere must be set up for this rig's run: their run parameters
+        (mode, reference, scheme, wire, limits; those they declare) are compared with the
+        config's, since a mismatch would record and score another run than the one asked."""
+        expected = node_parameters(self.rig.config)
+        mismatches = []
+        for name in ("plant", "reference"):
+            wanted = {k: v for k, v in expected[name].items() if k != "use_sim_time"}
+            client = AsyncParameterClient(self.node, f"{self.rig.namespace}/{name}")
+            self.spin(client.services_are_ready, f"the {name} node's parameter services",
+                      self.rig.ready_timeout)
+            future = client.get_parameters(list(wanted))
+            self.spin(future.done, f"the {name} node's parameters", self.rig.timeout)
+            for (key, want), value in zip(wanted.items(), future.result().values):
+                have = parameter_value_to_python(value)
+                if have is not None and have != want:
+                    mismatches.append(f"{name} {key} = {have!r} (the run: {want!r})")
+        if mismatches:
+            raise SmaError(f"the nodes under {self.rig.namespace} are set up for another run: "
+                           f"{'; '.join(mismatches)}")
+        self.checked = True
 
     def spin(self, until, what: str, timeout: float, poll: float = 0.02) -> None:
         """Spin until ``until()`` holds; PeerTimeout naming ``what`` after ``timeout`` s.
@@ -219,6 +250,8 @@ class _Client:
             cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
         self.executor.add_node(self.recorder)
         try:
+            if not self.checked:
+                self.check_attached()
             self.set_gains(gains)
             for name in ("controller", "reference", "plant"):
                 self.call(name, "reset")
@@ -288,7 +321,9 @@ class GraphCost:
 
 
 def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",
-              timeout: float = 10.0) -> RunResult:
-    """One run through the ROS graph (three node processes), recorded to ``bag`` if given."""
-    with Rig(config, executor=executor, timeout=timeout) as rig:
+              timeout: float = 10.0, attach: str | None = None) -> RunResult:
+    """One run through the ROS graph, recorded to ``bag`` if given: on three node processes
+    started for it, or on the nodes already running under the namespace ``attach``."""
+    with Rig(config, executor=executor, timeout=timeout, namespace=attach,
+             spawn=attach is None) as rig:
         return rig.run(bag=bag)
