@@ -317,3 +317,55 @@ def test_a_rig_attaches_to_nodes_started_separately_only_if_they_run_its_config(
     assert json.loads(out.stdout)["j1"] == pytest.approx(local.j1, rel=1e-12)
     assert json.loads(sma_rig("evaluate", str(bag), "--json").stdout)["j1"] == pytest.approx(
         local.j1, rel=1e-12)
+
+
+def test_controller_node_takes_new_gains_at_the_next_sample_and_answers_nan_with_0_a(
+        ros, start_node):
+    """Samples fed by hand: the k-th current equals the core's PID, with the gains changed
+    through the parameter service after sample 5 and a NaN contraction at sample 9."""
+    from builtin_interfaces.msg import Time
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    from sma_nodes.core import Pid
+    from sma_nodes.nodes.base import DATA_QOS
+
+    context, executor = ros
+    before, after = Gains(1.5, 0.4, 0.02), Gains(1.2, 0.1, 0.005)
+    controller = start_node("controller", {"kp": before.kp, "ki": before.ki, "kd": before.kd,
+                                           "use_sim_time": True})
+    node = rclpy_node(context, "fake_plant")
+    executor.add_node(node)
+    currents = []
+    node.create_subscription(Float64, "current", lambda m: currents.append(m.data), DATA_QOS)
+    publishers = {topic: node.create_publisher(kind, topic, DATA_QOS) for topic, kind in
+                  (("/clock", Clock), ("reference", Float64), ("contraction", Float64))}
+    parameters = AsyncParameterClient(node, "/controller")
+    spin_until(executor, lambda: all(p.get_subscription_count() >= 1
+                                     for p in publishers.values())
+               and node.count_publishers("current") >= 1 and parameters.services_are_ready(),
+               what="controller discovery")
+    samples = [(k * 7_000_000, 0.0 if k < 2 else 8.0, 7.6 + 0.002 * k) for k in range(14)]
+    samples[9] = (samples[9][0], 8.0, float("nan"))
+    pid = Pid(before)
+    expected = []
+    for k, (t_ns, reference, contraction) in enumerate(samples):
+        if k == 6:
+            future = parameters.set_parameters([Parameter("kp", value=after.kp),
+                                                Parameter("ki", value=after.ki),
+                                                Parameter("kd", value=after.kd)])
+            spin_until(executor, future.done, what="set_parameters")
+            assert all(r.successful for r in future.result().results)
+            pid.gains = after
+        publishers["/clock"].publish(Clock(clock=Time(sec=0, nanosec=t_ns)))
+        publishers["reference"].publish(Float64(data=reference))
+        publishers["contraction"].publish(Float64(data=contraction))
+        spin_until(executor, lambda k=k: len(currents) > k, what=f"the current of sample {k}")
+        expected.append(0.0 if k == 9 else pid.step(reference, contraction, t_ns))
+    assert currents == expected
+    assert all(0.4 < c < 0.6 for c in currents[3:9] + currents[10:])  # not clamped
+    assert currents[6] < currents[5] - 0.1 and currents[9] == 0.0  # new kp at 6
+    controller.stop()
+    assert controller.text().count("contraction nan is not finite") == 1
