@@ -10,6 +10,7 @@ Realtime: a wall-clock timer at ``dt`` uses the latest values received.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 
 from rclpy.parameter import Parameter
@@ -112,8 +113,8 @@ class ControllerNode(RigNode):
         self.contractions.clear()
         self.references.append(reference)
         self.contractions.append(contraction)
-        now = self.get_clock().now().nanoseconds
-        current = self.pid.step(reference, contraction, now)
+        # a steady clock: the PID's sample intervals must not jump with the system time
+        current = self.pid.step(reference, contraction, time.monotonic_ns())
         self.current_pub.publish(topics.float64_payload(current))
 
 
