@@ -51,8 +51,11 @@ class NodeProcess:
     """A node started as its own process: ``python -m sma_nodes.nodes.<name> --ros-args ...``."""
 
     def __init__(self, name: str, parameters: dict | None = None, namespace: str = "/",
-                 command: list[str] | None = None, log: Path | None = None) -> None:
+                 command: list[str] | None = None, log: Path | None = None,
+                 params_file: Path | None = None) -> None:
         args = ["--ros-args", "-r", f"__ns:={namespace}"]
+        if params_file:
+            args += ["--params-file", str(params_file)]
         for key, value in (parameters or {}).items():
             text = ("true" if value else "false") if isinstance(value, bool) else str(value)
             args += ["-p", f"{key}:={text}"]

@@ -10,7 +10,7 @@ import pytest
 from commands import sma_rig
 from ros_harness import spin_until
 
-from sma_nodes.core import Gains, RunConfig, SquareWave, Step, simulate
+from sma_nodes.core import Gains, RunConfig, SquareWave, Step, Wire, simulate
 from sma_nodes.errors import PeerTimeout, SmaError
 from sma_nodes.rig import Rig, run_graph
 
@@ -294,25 +294,27 @@ def test_raw_clock_payloads_are_what_rclpy_serializes(t_ns):
 
 def test_a_rig_attaches_to_nodes_started_separately_only_if_they_run_its_config(start_node,
                                                                                  tmp_path):
+    """Nodes started by hand from ``sma-rig params``'s file run that config through the graph
+    (by ``Rig(spawn=False)`` and by ``sma-rig rig --attach``); another config is refused."""
     namespace = "/bench_rig"
-    run = {"frequency": 0.5, "cycles": 1}
-    start_node("plant", run, namespace=namespace)
-    start_node("controller", {"use_sim_time": True}, namespace=namespace)
-    start_node("reference", {**run, "use_sim_time": True}, namespace=namespace)
-    other = RunConfig(SquareWave(0.25, 1), CONFIG.gains)
-    mismatch = r"plant frequency = 0.5 \(the run: 0.25\).*reference frequency = 0.5"
+    gains = ["--kp", "2.5", "--ki", "0.3", "--kd", "0.9"]
+    run = ["--frequency", "0.5", "--cycles", "1", "--latent-heat", "0.05", *gains]
+    params = tmp_path / "rig.yaml"
+    sma_rig("params", *run, "--out", str(params))
+    for name in ("plant", "controller", "reference"):
+        start_node(name, namespace=namespace, params_file=params)
+    same = RunConfig(SquareWave(0.5, 1), Gains(2.5, 0.3, 0.9), wire=Wire(latent_heat=0.05))
+    other = RunConfig(SquareWave(0.25, 1), same.gains)
+    mismatch = (r"plant frequency = 0.5 \(the run: 0.25\); plant wire.latent_heat = 0.05 "
+                r"\(the run: 0.0618\); reference frequency = 0.5")
     with Rig(other, namespace=namespace, spawn=False, timeout=30.0) as rig, pytest.raises(
             SmaError, match=mismatch):
         rig.run()
-    same = RunConfig(SquareWave(0.5, 1), CONFIG.gains)
     with Rig(same, namespace=namespace, spawn=False, timeout=30.0) as rig:
         assert_same_run(rig.run(), same)
     # the command line's way: sma-rig rig --attach, recorded, then evaluated from the bag
     bag = tmp_path / "attached"
-    gains = ["--kp", str(CONFIG.gains.kp), "--ki", str(CONFIG.gains.ki),
-             "--kd", str(CONFIG.gains.kd)]
-    out = sma_rig("rig", "--frequency", "0.5", "--cycles", "1", *gains, "--attach", namespace,
-                  "--bag", str(bag), "--json")
+    out = sma_rig("rig", *run, "--attach", namespace, "--bag", str(bag), "--json")
     local = simulate(same).costs
     assert json.loads(out.stdout)["j1"] == pytest.approx(local.j1, rel=1e-12)
     assert json.loads(sma_rig("evaluate", str(bag), "--json").stdout)["j1"] == pytest.approx(

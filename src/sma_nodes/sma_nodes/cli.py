@@ -374,6 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_graph_arguments(rig)
     rig.set_defaults(handler=cmd_rig, backend="graph")
 
+    par = commands.add_parser("params", help="a ROS 2 parameters file that sets plant, "
+                              "controller and reference up for a run (for ros2 run ... "
+                              "--params-file, then rig --attach)")
+    add_run_arguments(par)
+    par.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    par.add_argument("--out", metavar="FILE", help="write it here instead of printing it")
+    par.set_defaults(handler=cmd_params)
+
     ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag")
     ev.add_argument("bag", help="bag folder or its .mcap file")
     ev.add_argument("--json", action="store_true")
@@ -459,6 +467,17 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
                        help="per start (fminsearch: 200 x 3)")
     group.add_argument("--workers", type=int, default=None,
                        help="worker processes for the starts (default: one per core)")
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    from sma_nodes.nodes.config import params_yaml
+
+    text = params_yaml(config_from_args(args), args.mode)
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        print(text, end="")
+    return 0
 
 
 def cmd_rig(args: argparse.Namespace) -> int:

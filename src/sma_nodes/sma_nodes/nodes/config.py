@@ -99,3 +99,18 @@ def node_parameters(config: RunConfig, mode: str = "lockstep") -> dict[str, dict
                        **limits, "dt": config.scheme.dt, **sim},
         "reference": {**ref, **scheme, **sim},
     }
+
+
+def params_yaml(config: RunConfig, mode: str = "lockstep") -> str:
+    """A ROS 2 parameters file (``--ros-args --params-file``) that sets the plant, controller
+    and reference nodes up for a run of ``config``, under any namespace."""
+    import yaml
+
+    document = {}
+    for name, values in node_parameters(config, mode).items():
+        nested: dict = {}
+        for key, value in values.items():
+            group, _, member = key.rpartition(".")
+            (nested.setdefault(group, {}) if group else nested)[member] = value
+        document[f"/**/{name}"] = {"ros__parameters": nested}
+    return yaml.safe_dump(document, sort_keys=False)
