@@ -109,6 +109,8 @@ def _plot_cross(plt, study: StudyResult, cost: str, path: Path) -> None:
                   label=f"{_label(r.row.frequency)}-optimised")
     axes.axhline(study.e_star[cost], color="grey", linestyle=":", label="e*")
     axes.set_xscale("log")
+    axes.set_xticks(study.frequencies[cost], [f"{f:g}" for f in study.frequencies[cost]])
+    axes.minorticks_off()
     axes.set_xlabel("reference frequency (Hz)")
     axes.set_ylabel("normalized error e_n")
     axes.set_title(f"Normalized error of every optimal controller, {cost.upper()}")
