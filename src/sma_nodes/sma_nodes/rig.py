@@ -28,8 +28,8 @@ from std_srvs.srv import Trigger
 from sma_nodes import topics
 from sma_nodes.core import CostAccumulator, Gains, RunConfig, RunResult, Trajectory
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
-from sma_nodes.nodes.base import STATUS_QOS, make_executor
-from sma_nodes.nodes.config import node_parameters
+from sma_nodes.nodes.base import EXECUTORS, STATUS_QOS, make_executor
+from sma_nodes.nodes.config import PEER_TIMEOUT_S, node_parameters
 from sma_nodes.nodes.recorder import RecorderNode
 
 NODES = ("plant", "controller", "reference")
@@ -56,12 +56,13 @@ class Rig:
         ``startup_timeout`` to come up first (imports and the kernel's first compilation take
         seconds on a cold machine), and a process that dies meanwhile is reported at once.
         """
+        low, high = PEER_TIMEOUT_S
         for name, value in (("timeout", timeout), ("startup_timeout", startup_timeout)):
             if not (isinstance(value, (int, float)) and math.isfinite(value)
-                    and 0.01 <= value <= 3600):
-                raise ParameterError(name, value, "must be in [0.01, 3600] s")
-        if executor not in ("events", "single"):
-            raise ParameterError("executor", executor, "must be 'events' or 'single'")
+                    and low <= value <= high):
+                raise ParameterError(name, value, f"must be in [{low:g}, {high:g}] s")
+        if executor not in EXECUTORS:
+            raise ParameterError("executor", executor, f"must be one of {list(EXECUTORS)}")
         self.config = config
         self.attached = not spawn
         self.timeout = float(timeout)

@@ -55,10 +55,14 @@ def float64_payload(value: float) -> bytes:
     return _FLOAT64.pack(CDR_LE, value)
 
 
+def _check_payload(payload: bytes, kind: str) -> None:
+    if len(payload) != 12 or payload[:4] != CDR_LE:
+        raise ValueError(f"not a little-endian CDR {kind}: {payload[:16]!r}")
+
+
 def float64_value(payload: bytes) -> float:
     """The value of a std_msgs/Float64 CDR payload (ValueError if it is not one)."""
-    if len(payload) != 12 or payload[:4] != CDR_LE:
-        raise ValueError(f"not a little-endian CDR Float64: {payload[:16]!r}")
+    _check_payload(payload, "Float64")
     return _FLOAT64.unpack(payload)[1]
 
 
@@ -69,8 +73,7 @@ def clock_payload(t_ns: int) -> bytes:
 
 def clock_ns(payload: bytes) -> int:
     """The time in ns of a rosgraph_msgs/Clock CDR payload (ValueError if it is not one)."""
-    if len(payload) != 12 or payload[:4] != CDR_LE:
-        raise ValueError(f"not a little-endian CDR Clock: {payload[:16]!r}")
+    _check_payload(payload, "Clock")
     _, sec, nanosec = _CLOCK.unpack(payload)
     return sec * 1_000_000_000 + nanosec
 

@@ -14,7 +14,7 @@ from sma_nodes.core import kernel
 from sma_nodes.core.costs import CostAccumulator, Costs
 from sma_nodes.core.model import Pid, Plant
 from sma_nodes.core.params import CurrentLimits, FodSurface, Gains, Wire
-from sma_nodes.core.reference import Reference
+from sma_nodes.core.reference import Reference, SquareWave
 from sma_nodes.core.schedule import CHUNK_STEPS, Scheme
 
 
@@ -187,8 +187,6 @@ def warm_up() -> None:
     controller's single steps as the nodes take them, and a Preisach input.
     ``scripts/setup.sh`` calls this so that the first node or command on a fresh machine does
     not spend seconds compiling."""
-    from sma_nodes.core.reference import SquareWave
-
     simulate(RunConfig(SquareWave(0.5, 1), Gains(1.0, 0.5, 0.1)))
     plant = Plant()
     for rk4 in (False, True):

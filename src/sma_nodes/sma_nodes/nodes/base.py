@@ -182,6 +182,9 @@ class RigNode(Node):
         """Periodic work of the subclass (watchdogs)."""
 
 
+EXECUTORS = ("single", "events")
+
+
 def make_executor(kind: str, context=None):
     if kind == "events":
         from rclpy.experimental import EventsExecutor
@@ -244,7 +247,7 @@ def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -
     def spin(node: RigNode, stop: rclpy.task.Future) -> None:
         executor = make_executor(node.declare(
             "executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events "
-            "(EventsExecutor, faster)", choices=("single", "events"), read_only=True))
+            "(EventsExecutor, faster)", choices=EXECUTORS, read_only=True))
         executor.add_node(node)
         while not stop.done() and rclpy.ok():
             # with no timeout the events executor never returns (nor serves services)

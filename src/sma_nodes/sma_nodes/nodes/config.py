@@ -8,6 +8,7 @@ from dataclasses import fields
 from sma_nodes.core import SCHEMES, CurrentLimits, Gains, RunConfig, Scheme, SquareWave, Step, Wire
 
 MODES = ("lockstep", "realtime")
+PEER_TIMEOUT_S = (0.01, 3600.0)  # range of a lockstep wait on a peer (plant and rig runner)
 WIRE_DESCRIPTIONS = {
     "length": ("wire length, m", 1e-3, 10.0), "diameter": ("wire diameter, m", 1e-6, 1e-2),
     "density": ("density, kg/m^3", 1.0, 1e5), "convection": ("h, W/m^2 °C", 1e-3, 1e4),

@@ -28,7 +28,7 @@ class PlantNode(RigNode):
         config.declare_limits(self)
         config.declare_wire(self)
         self.declare("timeout", 10.0, "lockstep: seconds to wait for the controller's current "
-                     "before the run fails", 0.01, 3600.0)
+                     "before the run fails", *config.PEER_TIMEOUT_S)
         self.validate(self.current_values())
         self.mode = self.param("mode")
         self.plant = Plant(config.wire_from(self.current_values()))

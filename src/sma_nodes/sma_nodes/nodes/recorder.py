@@ -11,7 +11,6 @@ is lost).
 from __future__ import annotations
 
 import json
-import struct
 from collections import deque
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.bag import BagWriter
-from sma_nodes.nodes.base import DATA_QOS, RigNode, run
+from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
 MESSAGE_TYPES = {topics.CLOCK: Clock, **dict.fromkeys(topics.SIGNALS, Float64)}
 
@@ -62,8 +61,7 @@ class RecorderNode(RigNode):
             self.write(key, self.get_clock().now().nanoseconds, raw)
             return
         if key == topics.CLOCK:
-            sec, nanosec = struct.unpack_from("<iI", raw, 4)
-            self.clock_times.append(sec * 1_000_000_000 + nanosec)
+            self.clock_times.append(clock_ns_of(raw))
         self.queues[key].append(raw)
         self.flush()
 
@@ -79,7 +77,7 @@ class RecorderNode(RigNode):
         self.writer.write(key, t_ns, raw)
         if self.keep:
             self.values[key].append(t_ns if key == topics.CLOCK
-                                    else struct.unpack_from("<d", raw, 4)[0])
+                                    else float64_of(raw))
 
     def pending(self) -> int:
         return sum(len(q) for q in self.queues.values())
