@@ -13,22 +13,29 @@ from sma_nodes.core.simulate import RunCost
 from sma_nodes.core.study import bandwidth, run_study
 
 CONFIG = RunConfig(SquareWave(0.25, 2), Gains(0.0, 0.0, 0.0))
+SPACE = CONFIG.space()
 
 
 def test_nelder_mead_never_ends_worse_than_its_start_and_stays_non_negative():
     cost = RunCost(CONFIG, "j1")
     start = (1.1477, 0.4265, 1.346)
-    result = nelder_mead(cost, start, max_evaluations=80)
+    result = nelder_mead(cost, SPACE, start, max_evaluations=80)
     assert result.cost <= cost(Gains(*start))
-    assert min(result.gains.kp, result.gains.ki, result.gains.kd) >= 0.0
-    assert result.cost == pytest.approx(cost(result.gains), rel=1e-12)
+    assert min(result.x) >= 0.0
+    assert result.cost == pytest.approx(cost(result.x), rel=1e-12)
 
 
 def test_seeded_starts_are_reproducible_and_include_the_given_ones():
-    a = starting_points(5, seed=3, given=[(1.0, 2.0, 3.0)])
-    assert a == starting_points(5, seed=3, given=[(1.0, 2.0, 3.0)])
-    assert a[0] == (1.0, 2.0, 3.0) and len(a) == 5
-    assert a != starting_points(5, seed=4, given=[(1.0, 2.0, 3.0)])
+    a = starting_points(SPACE, 5, seed=3, given=[(1.0, 2.0, 3.0)])
+    b = starting_points(SPACE, 5, seed=3, given=[(1.0, 2.0, 3.0)])
+    assert all((x == y).all() for x, y in zip(a, b))
+    assert list(a[0]) == [1.0, 2.0, 3.0] and len(a) == 5
+    c = starting_points(SPACE, 5, seed=4, given=[(1.0, 2.0, 3.0)])
+    assert not all((x == y).all() for x, y in zip(a[1:], c[1:]))
+    # the random starts are those drawn before the search space existed (uniform in
+    # [0, 20] x [0, 12] x [0, 12], one draw per start)
+    rng = np.random.default_rng(3)
+    assert all((x == rng.uniform(0.0, (20.0, 12.0, 12.0))).all() for x in a[1:])
 
 
 def test_parallel_runs_equal_serial_runs():
@@ -38,15 +45,16 @@ def test_parallel_runs_equal_serial_runs():
     with RunPool(2) as pool:
         parallel = list(pool.map(cost, grid))
     assert parallel == serial
-    starts = starting_points(4, seed=1)
-    one = optimise(cost, starts, max_evaluations=40)
+    assert serial == [cost(g.vector()) for g in grid]  # a vector is its parameters
+    starts = starting_points(SPACE, 4, seed=1)
+    one = optimise(cost, SPACE, starts, max_evaluations=40)
     with RunPool(2) as pool:
-        two = optimise(cost, starts, max_evaluations=40, pool=pool)
-    assert (one.gains, one.cost, one.evaluations) == (two.gains, two.cost, two.evaluations)
+        two = optimise(cost, SPACE, starts, max_evaluations=40, pool=pool)
+    assert (list(one.x), one.cost, one.evaluations) == (list(two.x), two.cost, two.evaluations)
 
 
 def test_differential_evolution_is_selectable():
-    result = optimise(RunCost(CONFIG, "j1"), [(1.0, 0.5, 0.5)],
+    result = optimise(RunCost(CONFIG, "j1"), SPACE, [np.array([1.0, 0.5, 0.5])],
                       method="differential-evolution", max_evaluations=90, seed=2)
     assert result.evaluations >= 45 and result.cost < RunCost(CONFIG, "j1")(Gains(1, 0.5, 0.5))
 
@@ -62,7 +70,7 @@ def test_study_meets_the_bar_and_cross_evaluates(tmp_path):
     study = run_study(starts=2, seed=1, cycles=2, max_evaluations=40, workers=2,
                       costs=("j3",), landscape_points=4)
     assert len(study.rows) == 6 and all(r.meets_bar for r in study.rows)
-    matrix = study.cross["j3"]
+    matrix = study.cross["pid"]["j3"]
     assert matrix.shape == (6, 6)
     for i, row in enumerate(study.rows):  # diagonal = the row's own optimum
         assert matrix[i, i] == pytest.approx(row.normalized, rel=1e-12)
@@ -87,7 +95,8 @@ def test_optimise_command_json():
     out = sma_rig("optimise", "--cost", "j1", "--frequency", "0.25", "--cycles", "2",
                   "--starts", "2", "--seed", "1", "--max-evaluations", "40", "--json")
     data = json.loads(out.stdout)
-    for key in ("kp", "ki", "kd", "cost", "normalized", "evaluations", "wall_time_s"):
+    for key in ("controller", "kp", "ki", "kd", "cost", "normalized", "evaluations",
+                "wall_time_s"):
         assert key in data
     assert data["thesis"]["kp"] == 1.1477
 

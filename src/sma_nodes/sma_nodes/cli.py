@@ -1,5 +1,7 @@
-"""``sma-rig``: the command line of the rig (simulate, evaluate, rig, replay, optimise, study,
-bench, main). Bad arguments give a one-line error and exit status 2, never a traceback."""
+"""``sma-rig``: the command line of the rig (simulate, evaluate, rig, params, replay, optimise,
+study, controllers, bench, main). It parses and prints; the work is done by ``jobs`` and the
+modules below. Run options are derived from the run schema. Bad arguments give a one-line
+error and exit status 2, never a traceback."""
 
 from __future__ import annotations
 
@@ -7,10 +9,10 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
-from sma_nodes.core import SCHEMES, Gains, RunConfig, Scheme, SquareWave, Step, Wire, simulate
+from sma_nodes.core import RunConfig
 from sma_nodes.errors import SmaError
 
 EXIT_USAGE = 2
@@ -39,66 +41,128 @@ def print_json(data: dict) -> None:
 
 # ---------------------------------------------------------------- shared argument groups
 
+def _spec_option(group, spec, *aliases: str) -> None:
+    """One option derived from a run parameter's declaration (default None: not given)."""
+    kwargs = {"dest": spec.dest, "default": None, "help": spec.help(),
+              "metavar": spec.name.rpartition(".")[2].upper()}
+    if spec.choices:
+        kwargs.update(choices=spec.choices, metavar=None)
+    else:
+        kwargs["type"] = spec.kind if spec.kind is not int else _whole
+    group.add_argument(spec.option, *aliases, **kwargs)
+
+
+def _whole(text: str) -> int:
+    try:
+        number = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number") from None
+    if not math.isfinite(number) or number != int(number):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number")
+    return int(number)
+
+
+def controller_options() -> dict:
+    """Controller parameter name -> its Spec and the controllers that have it (one option
+    per name across every registered controller)."""
+    from sma_nodes.core import controllers
+
+    options: dict[str, tuple] = {}
+    for name in controllers.names():
+        for spec in controllers.get(name).params.specs():
+            first, owners = options.get(spec.name, (spec, ()))
+            options[spec.name] = (first, (*owners, name))
+    return options
+
+
 def add_run_arguments(parser: argparse.ArgumentParser, gains: bool = True) -> None:
-    """Reference, scheme, model and (optionally) gains: what defines a run."""
+    """Every run parameter as an option, derived from the run schema: reference, scheme,
+    limits, model (and ``--wire FILE``), controller (``--controller``, its parameters,
+    ``--set NAME=VALUE``)."""
+    from sma_nodes.core.controllers import names
+    from sma_nodes.nodes.config import LIMITS, REFERENCE, SCHEME, SURFACE, WIRE
+
     ref = parser.add_argument_group("reference")
-    ref.add_argument("--frequency", type=float, default=0.25, help="square wave, Hz")
-    ref.add_argument("--cycles", type=int, default=5, help="whole cycles of the square wave")
-    ref.add_argument("--amplitude", type=float, default=8.0, help="q, mm")
-    ref.add_argument("--step", action="store_true", help="a step reference instead")
-    ref.add_argument("--duration", type=float, default=50.0, help="step duration, s")
+    for spec in REFERENCE:
+        _spec_option(ref, spec)
+    ref.add_argument("--step", action="store_true", help="a step reference (= --reference step)")
     num = parser.add_argument_group("time stepping")
-    num.add_argument("--scheme", choices=sorted(SCHEMES), default="v-fd")
-    num.add_argument("--dt", type=float, default=None,
-                     help="step of the fixed schemes fd/rk4, s (default 0.001)")
-    model = parser.add_argument_group("model")
-    model.add_argument("--latent-heat", type=float, default=Wire().latent_heat,
-                       help="H of eq. 5.7-5.8 (thesis code: 0.0618)")
+    for spec in SCHEME:
+        _spec_option(num, spec)
+    limits = parser.add_argument_group("current limits")
+    for spec in LIMITS:
+        _spec_option(limits, spec)
+    model = parser.add_argument_group("model (wire and FOD surface)")
+    model.add_argument("--wire", metavar="FILE", dest="wire_file",
+                       help="wire file (sma-rig identify --out, or sma-rig params --wire-file "
+                       "format): its wire and surface replace the thesis's; options below "
+                       "override single values")
+    for spec in (*WIRE, *SURFACE):
+        _spec_option(model, spec, *(("--latent-heat",) if spec.name == "wire.latent_heat"
+                                    else ()))
+    control = parser.add_argument_group("controller (sma-rig controllers lists them)")
+    control.add_argument("--controller", default="pid", choices=names(),
+                         help="controller plug-in (default pid)")
     if gains:
-        pid = parser.add_argument_group("PID gains (Table 6.1, 0.25 Hz by default)")
-        pid.add_argument("--kp", type=float, default=1.1477)
-        pid.add_argument("--ki", type=float, default=0.4265)
-        pid.add_argument("--kd", type=float, default=1.3460)
+        for name, (spec, owners) in controller_options().items():
+            option = "--" + name.replace("_", "-")
+            control.add_argument(option, dest=f"controller__{name}", type=float, default=None,
+                                 metavar="VALUE",
+                                 help=f"{', '.join(owners)}: {spec.help()}")
+    control.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                         help="any run parameter by its schema (ROS) name, e.g. "
+                         "--set wire.convection=80 --set kp=2 (repeatable)")
 
 
-def reference_from_args(args: argparse.Namespace) -> SquareWave | Step:
+def run_values(args: argparse.Namespace, with_controller: bool = True) -> dict:
+    """The run parameters given on the command line, by schema name: the wire file's values,
+    then the options, then ``--set`` (later wins)."""
+    from sma_nodes.core.schema import dump
+    from sma_nodes.core.simulate import run_specs
+
+    values: dict = {}
+    if getattr(args, "wire_file", None):
+        from sma_nodes.core.wirefile import load_wire
+
+        loaded = load_wire(args.wire_file)
+        values.update(dump(loaded.wire, "wire."), **dump(loaded.surface, "surface."))
+    for spec in run_specs(args.controller):
+        given = getattr(args, spec.dest, None)
+        if given is not None and spec.name != "controller":
+            values[spec.name] = given
     if args.step:
-        return Step(duration=args.duration, amplitude=args.amplitude)
-    return SquareWave(frequency=args.frequency, cycles=args.cycles, amplitude=args.amplitude)
+        values["reference"] = "step"
+    values["controller"] = args.controller
+    if with_controller:
+        own = set(values) | {s.name for s in run_specs(args.controller)}
+        for key, value in vars(args).items():
+            if key.startswith("controller__") and value is not None:
+                name = key.removeprefix("controller__")
+                if name not in own:
+                    raise UsageError(f"--{name.replace('_', '-')} is not a parameter of "
+                                     f"{args.controller}")
+                values[name] = value
+    specs = {s.name: s for s in run_specs(args.controller)}
+    for item in args.set:
+        name, sep, text = item.partition("=")
+        if not sep or name not in specs:
+            raise UsageError(f"--set {item}: must be NAME=VALUE with NAME a run parameter of "
+                             f"{args.controller} (e.g. {', '.join(list(specs)[-3:])})")
+        if name == "controller":
+            raise UsageError("--set controller=...: use --controller")
+        values[name] = specs[name].parse(text)
+    return values
 
 
-def config_from_args(args: argparse.Namespace, gains: Gains | None = None) -> RunConfig:
-    scheme = Scheme(args.scheme)
-    if args.dt is not None:
-        if scheme.variable:
-            raise UsageError(f"--dt applies to the fixed schemes fd and rk4, not {args.scheme!r}")
-        scheme = Scheme(args.scheme, dt=args.dt)
-    if gains is None:
-        gains = Gains(args.kp, args.ki, args.kd)
-    return RunConfig(reference=reference_from_args(args), gains=gains, scheme=scheme,
-                     wire=Wire(latent_heat=args.latent_heat))
+def config_from_args(args: argparse.Namespace, with_controller: bool = True) -> RunConfig:
+    values = run_values(args, with_controller)
+    if "dt" in values and values.get("scheme", "v-fd") in ("v-fd", "v-rk4", "v-rkfd"):
+        raise UsageError(f"--dt applies to the fixed schemes fd and rk4, not "
+                         f"{values.get('scheme', 'v-fd')!r}")
+    return RunConfig.from_values(values)
 
 
 # ---------------------------------------------------------------- simulate
-
-class CsvSink:
-    """Streams a run's samples to a CSV file: t (s), r (mm), y (mm), T (°C), i (A)."""
-
-    def __init__(self, path: Path) -> None:
-        import numpy as np
-
-        self._np = np
-        self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed by close()
-        self.file.write("t,r,y,T,i\n")
-
-    def __call__(self, part) -> None:
-        columns = self._np.column_stack([part.t, part.reference, part.contraction,
-                                         part.temperature, part.current])
-        self._np.savetxt(self.file, columns, delimiter=",", fmt="%.17g")
-
-    def close(self) -> None:
-        self.file.close()
-
 
 def check_attach(args: argparse.Namespace) -> None:
     if getattr(args, "attach", None) and getattr(args, "backend", "graph") != "graph":
@@ -107,39 +171,11 @@ def check_attach(args: argparse.Namespace) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from sma_nodes.jobs import run_job
+
     check_attach(args)
-    config = config_from_args(args)
-    sinks: list[Callable] = []
-    csv = CsvSink(Path(args.csv)) if args.csv else None
-    if csv:
-        sinks.append(csv)
-    if args.backend == "graph":
-        from sma_nodes.rig import run_graph
-
-        result = run_graph(config, bag=args.bag, executor=args.executor,
-                           timeout=args.timeout, attach=args.attach)
-        if csv:
-            csv(result.trajectory)
-    else:
-        writer = None
-        if args.bag:
-            from sma_nodes.bag import BagWriter
-
-            writer = BagWriter(args.bag, config)
-            sinks.append(writer.write_chunk)
-        try:
-            result = simulate(config, sink=(lambda part: [s(part) for s in sinks])
-                              if sinks else None)
-        finally:
-            if writer:
-                writer.close()
-    if csv:
-        csv.close()
-    summary = {**result.summary(), "backend": args.backend, "scheme": config.scheme.name,
-               "reference": config.reference.describe(),
-               "gains": {"kp": config.gains.kp, "ki": config.gains.ki, "kd": config.gains.kd}}
-    if args.bag:
-        summary["bag"] = str(args.bag)
+    summary = run_job(config_from_args(args), args.backend, args.bag, args.csv, args.executor,
+                      args.timeout, args.attach)
     if args.json:
         print_json(summary)
     else:
@@ -163,18 +199,9 @@ def format_costs(summary: dict) -> str:
 # ---------------------------------------------------------------- evaluate
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import time
+    from sma_nodes.jobs import evaluate_job
 
-    from sma_nodes.bag import evaluate_bag
-
-    began = time.perf_counter()
-    evaluation = evaluate_bag(args.bag)
-    wall = time.perf_counter() - began
-    summary = {**evaluation.costs.as_dict(), "samples": evaluation.samples,
-               "steps": evaluation.samples - 1, "sim_time_s": evaluation.sim_time_s,
-               "wall_time_s": wall, "bag": str(args.bag),
-               "reference": evaluation.config["reference"],
-               "gains": evaluation.config.get("gains")}
+    summary = evaluate_job(args.bag)
     if args.json:
         print_json(summary)
     else:
@@ -184,61 +211,43 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- optimise
 
-def thesis_row(cost: str, config: RunConfig) -> tuple | None:
-    from sma_nodes.core.thesis import thesis_row as row
-
-    return row(cost, "step" if isinstance(config.reference, Step) else
-               config.reference.frequency)
-
-
-def run_optimisation(args: argparse.Namespace, config: RunConfig):
+def optimise_settings(args: argparse.Namespace, config: RunConfig):
     from sma_nodes.optimiser import OptimiseSettings
-    from sma_nodes.optimiser import run_optimisation as run
 
-    try:
-        given = [tuple(map(float, s.split(","))) for s in args.start] if args.start else []
-    except ValueError:
-        raise UsageError(f"--start takes KP,KI,KD, got {args.start}") from None
-    settings = OptimiseSettings(
+    space = config.space()
+    given = []
+    for text in args.start or ():
+        try:
+            point = [float(v) for v in text.split(",")]
+        except ValueError:
+            point = None
+        if point is None or len(point) != space.size:
+            raise UsageError(f"--start {text}: {config.controller_name} takes "
+                             f"{','.join(n.upper() for n in space.names)}")
+        given.append(space.check(point, "--start"))
+    return OptimiseSettings(
         cost=args.cost, starts=args.starts, seed=args.seed, given=given, method=args.method,
         max_evaluations=args.max_evaluations, backend=getattr(args, "backend", "inproc"),
         journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
         executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0),
         rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None)
-    report = ((lambda text: None) if args.json else
-              (lambda text: print(text, file=sys.stderr, flush=True)))
-    return run(config, settings, report)
-
-
-def time_stamp(prefix: str) -> str:
-    import time
-
-    return time.strftime(f"{prefix}_%Y%m%d_%H%M%S")
 
 
 def cmd_optimise(args: argparse.Namespace) -> int:
+    from sma_nodes.jobs import optimise_job
+
     check_attach(args)
-    config = config_from_args(args, gains=Gains(0.0, 0.0, 0.0))
-    result = run_optimisation(args, config)
-    final = simulate(config.with_gains(result.gains)).costs
-    row = thesis_row(args.cost, config)
-    summary = {"kp": result.gains.kp, "ki": result.gains.ki, "kd": result.gains.kd,
-               "cost": result.cost, "normalized": final.value(args.cost, True),
-               "evaluations": result.evaluations, "wall_time_s": result.wall_time_s,
-               "reused_from_journal": result.reused,
-               "cost_function": args.cost, "method": args.method,
-               "reference": config.reference.describe(), "backend": args.backend}
-    if row:
-        summary["thesis"] = {"kp": row[0], "ki": row[1], "kd": row[2], "normalized": row[3],
-                             "normalized_on_this_model": simulate(config.with_gains(
-                                 Gains(*row[:3]))).costs.value(args.cost, True)}
+    config = config_from_args(args, with_controller=False)
+    report = ((lambda text: None) if args.json else
+              (lambda text: print(text, file=sys.stderr, flush=True)))
+    summary, best = optimise_job(config, optimise_settings(args, config), report)
     if args.json:
         print_json(summary)
     else:
-        print(f"best gains: kp={result.gains.kp:.6g} ki={result.gains.ki:.6g} "
-              f"kd={result.gains.kd:.6g}; {args.cost.upper()} = {result.cost:.6g}, "
-              f"e_n = {summary['normalized']:.6g} ({result.evaluations} runs, "
-              f"{result.wall_time_s:.1f} s)")
+        values = " ".join(f"{n}={v:.6g}" for n, v in best.controller.as_dict().items())
+        print(f"best {config.controller_name}: {values}; {args.cost.upper()} = "
+              f"{summary['cost']:.6g}, e_n = {summary['normalized']:.6g} "
+              f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s)")
     return 0
 
 
@@ -247,41 +256,12 @@ def cmd_optimise(args: argparse.Namespace) -> int:
 def cmd_main(args: argparse.Namespace) -> int:
     """Optimise one frequency in process, verify the optimum through the ROS graph with the
     run recorded to bags/, evaluate that bag offline, print all next to the thesis's row."""
+    from sma_nodes.jobs import main_job
 
-    from sma_nodes.bag import evaluate_bag
-    from sma_nodes.rig import run_graph
-
-    config = config_from_args(args, gains=Gains(0.0, 0.0, 0.0))
-    print(f"1. optimising {args.cost.upper()} for {config.reference.describe()} "
-          f"({args.starts} starts, seed {args.seed}, in process)", flush=True)
-    result = run_optimisation(args, config)
-    best = config.with_gains(result.gains)
-    local = simulate(best)
-    bag = Path(args.bag_dir) / time_stamp(f"main_{args.cost}")
-    print(f"2. verifying through the ROS graph (3 node processes), recording {bag}", flush=True)
-    graph = run_graph(best, bag=bag, executor=args.executor, timeout=args.timeout,
-                      attach=args.attach)
-    print(f"3. evaluating {bag} offline", flush=True)
-    offline = evaluate_bag(bag)
-    name = args.cost
-    row = thesis_row(name, config)
-    lines = [f"{'':28s}{'Kp':>10s}{'Ki':>10s}{'Kd':>10s}{'e_n':>12s}"]
-    g = result.gains
-    lines.append(f"{'optimum, in process':28s}{g.kp:10.4f}{g.ki:10.4f}{g.kd:10.4f}"
-                 f"{local.costs.value(name, True):12.6f}")
-    lines.append(f"{'optimum, through the graph':28s}{'':30s}{graph.costs.value(name, True):12.6f}")
-    lines.append(f"{'optimum, from the bag':28s}{'':30s}{offline.costs.value(name, True):12.6f}")
-    if row:
-        on_model = simulate(config.with_gains(Gains(*row[:3]))).costs.value(name, True)
-        lines.append(f"{'thesis row (printed)':28s}{row[0]:10.4f}{row[1]:10.4f}{row[2]:10.4f}"
-                     f"{row[3]:12.6f}")
-        lines.append(f"{'thesis gains, this model':28s}{'':30s}{on_model:12.6f}")
-    agree = abs(graph.costs.value(name) - local.costs.value(name)) <= 1e-12 * max(
-        1.0, abs(local.costs.value(name)))
-    lines.append(f"graph run {'equals' if agree else 'DIFFERS FROM'} the in-process run; "
-                 f"{graph.steps} steps through the graph at {graph.steps / graph.wall_time_s:.0f}"
-                 f" steps/s; optimisation {result.evaluations} runs in "
-                 f"{result.wall_time_s:.1f} s")
+    config = config_from_args(args, with_controller=False)
+    lines, agree = main_job(config, optimise_settings(args, config), args.bag_dir,
+                            args.executor, args.timeout, args.attach,
+                            lambda text: print(text, flush=True))
     print("\n".join(lines))
     return 0 if agree else 1
 
@@ -299,18 +279,58 @@ def cmd_study(args: argparse.Namespace) -> int:
             print(f"  {row.cost.upper()} {row.frequency}: start done, cost {result.cost:.6g}",
                   file=sys.stderr, flush=True)
 
+    names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
+    if not names or len(set(names)) != len(names):
+        raise UsageError(f"--controllers {args.controllers}: a comma-separated list of "
+                         "distinct controllers")
+    from sma_nodes.core import controllers
+
+    for name in names:
+        controllers.get(name)
+    model = config_from_args(args, with_controller=False) if args.wire_file else None
     study = run_study(starts=args.starts, seed=args.seed, cycles=args.cycles,
-                      workers=args.workers, e_star=e_star, progress=progress)
+                      workers=args.workers, e_star=e_star, progress=progress,
+                      controllers=names, wire=model.wire if model else None,
+                      surface=model.surface if model else None)
     report = write_report(study, Path(args.out), cycles=args.cycles)
+    pid = study.rows_of("pid")
     summary = {"report": str(report), "wall_time_s": study.wall_time_s, "runs": study.runs,
-               "rows": len(study.rows), "meets_bar": all(r.meets_bar for r in study.rows),
-               "beats_printed": sum(r.beats_printed for r in study.rows)}
+               "rows": len(study.rows), "controllers": list(names),
+               "meets_bar": all(r.meets_bar for r in pid),
+               "beats_printed": sum(r.beats_printed for r in pid),
+               "bandwidth": {cost: {n: c["bandwidth"] for n, c in study.comparison(cost).items()}
+                             for cost in study.frequencies}}
     if args.json:
         print_json(summary)
     else:
-        print(f"report: {report} ({study.runs} runs in {study.wall_time_s:.1f} s; every row "
-              f"{'meets' if summary['meets_bar'] else 'does NOT meet'} the bar; "
-              f"{summary['beats_printed']}/{len(study.rows)} rows beat the printed e_n)")
+        text = f"report: {report} ({study.runs} runs in {study.wall_time_s:.1f} s"
+        if pid:
+            text += (f"; every PID row {'meets' if summary['meets_bar'] else 'does NOT meet'} "
+                     f"the bar; {summary['beats_printed']}/{len(pid)} rows beat the printed e_n")
+        print(text + ")")
+        if len(names) > 1:
+            for cost, widths in summary["bandwidth"].items():
+                print(f"  {cost.upper()} bandwidth: " + ", ".join(
+                    f"{n} {w if w is not None else 'none'} Hz" for n, w in widths.items()))
+    return 0
+
+
+# ---------------------------------------------------------------- controllers
+
+def cmd_controllers(args: argparse.Namespace) -> int:
+    from sma_nodes.core import controllers
+
+    described = [controllers.get(name).describe() for name in controllers.names()]
+    if args.json:
+        print_json({"controllers": described})
+        return 0
+    for spec in described:
+        print(f"{spec['name']}: {spec['description']} ({spec['module']})")
+        for p in spec["parameters"]:
+            unit = f" {p['unit']}" if p["unit"] else ""
+            print(f"  {p['name']:8s} default {p['default']:<8g} range [{p['low']:g}, "
+                  f"{p['high']:g}]{unit}, search {p['scale']} (starts up to "
+                  f"{p['start_high']:g}): {p['description']}")
     return 0
 
 
@@ -353,6 +373,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sma-rig", description=__doc__)
+    parser.add_argument("--plugin", action="append", metavar="MODULE",
+                        help="import a module that registers controllers (repeatable)")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = commands.add_parser("simulate", help="one closed-loop run; print its costs")
@@ -401,7 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--timeout", type=float, default=10.0)
     rep.set_defaults(handler=cmd_replay)
 
-    opt = commands.add_parser("optimise", help="optimal PID gains for one cost and reference")
+    opt = commands.add_parser("optimise", help="optimal controller parameters for one cost and "
+                              "reference (--controller NAME, default pid)")
     add_run_arguments(opt, gains=False)
     add_optimise_arguments(opt)
     opt.add_argument("--backend", choices=("inproc", "graph"), default="inproc",
@@ -423,8 +446,17 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--workers", type=int, default=None)
     st.add_argument("--e-star", type=float, default=None,
                     help="e* of the bandwidth for every cost (default 0.5 J1, 0.05 J2/J3)")
+    st.add_argument("--controllers", default="pid", metavar="NAME,...",
+                    help="controllers to optimise and compare side by side, e.g. "
+                    "pid,sliding-mode,inverse-pid (default pid)")
+    st.add_argument("--wire", metavar="FILE", dest="wire_file", help="wire file to study")
     st.add_argument("--json", action="store_true")
-    st.set_defaults(handler=cmd_study)
+    st.set_defaults(handler=cmd_study, controller="pid", step=False, set=[])
+
+    ctl = commands.add_parser("controllers", help="the registered controllers, their "
+                              "parameters with ranges, units and search scales")
+    ctl.add_argument("--json", action="store_true")
+    ctl.set_defaults(handler=cmd_controllers)
 
     bench = commands.add_parser("bench", help="measure speed and memory on this machine")
     bench.add_argument("--quick", action="store_true", help="skip the study and the 1-hour run")
@@ -459,8 +491,9 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("optimiser")
     group.add_argument("--cost", choices=COSTS, default="j1")
     group.add_argument("--starts", type=int, default=8, help="number of starting points")
-    group.add_argument("--start", action="append", metavar="KP,KI,KD",
-                       help="a given starting point (repeatable); random ones fill up --starts")
+    group.add_argument("--start", action="append", metavar="X1,X2,...",
+                       help="a given starting point, the controller's parameters in order "
+                       "(pid: KP,KI,KD; repeatable); random ones fill up --starts")
     group.add_argument("--seed", type=int, default=1, help="seed of the random starts")
     group.add_argument("--method", choices=METHODS, default="nelder-mead")
     group.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
@@ -488,7 +521,25 @@ def cmd_rig(args: argparse.Namespace) -> int:
     return cmd_simulate(args)
 
 
+def load_plugins(argv: Sequence[str]) -> None:
+    """Import the modules named by ``--plugin MODULE`` before the parser is built, so that the
+    controllers they register have their options."""
+    from sma_nodes.core.controllers import load_plugin
+
+    for k, item in enumerate(argv):
+        if item == "--plugin" and k + 1 < len(argv):
+            load_plugin(argv[k + 1])
+        elif item.startswith("--plugin="):
+            load_plugin(item.partition("=")[2])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        load_plugins(argv)
+    except SmaError as error:
+        print(f"sma-rig: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

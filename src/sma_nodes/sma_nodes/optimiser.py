@@ -1,17 +1,22 @@
-"""The gain optimiser with its two backends, one interface: ``inproc`` (runs in this process or
-its worker pool) and ``graph`` (every evaluation a lockstep rig run through ROS, recorded to a
-bag, its cost read back from the bag). Used by ``sma-rig optimise``, ``sma-rig main`` and the
-``optimiser`` node."""
+"""The controller optimiser with its two backends, one interface: ``inproc`` (runs in this
+process or its worker pool) and ``graph`` (every evaluation a lockstep rig run through ROS,
+recorded to a bag, its cost read back from the bag: ``GraphCost``). Any registered controller:
+the search space is the controller's parameters (``RunConfig.space()``), the vectors ``x`` map
+to them with ``RunConfig.with_vector``. Used by ``sma-rig optimise``, ``sma-rig main``, the
+``optimiser`` node and the study's callers."""
 
 from __future__ import annotations
 
+import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sma_nodes.core import Gains, RunConfig
+import numpy as np
+
+from sma_nodes.core import ControllerParams, RunConfig
 from sma_nodes.core.optimise import (
     MAX_EVALUATIONS,
     METHODS,
@@ -31,7 +36,7 @@ class OptimiseSettings:
     cost: str = "j1"
     starts: int = 8
     seed: int | None = 1
-    given: list[tuple[float, float, float]] = field(default_factory=list)
+    given: list[Sequence[float]] = field(default_factory=list)  # start vectors
     method: str = "nelder-mead"
     max_evaluations: int = MAX_EVALUATIONS
     backend: str = "inproc"
@@ -47,35 +52,50 @@ class OptimiseSettings:
             raise ParameterError("backend", self.backend, f"must be one of {list(BACKENDS)}")
         if self.method not in METHODS:
             raise ParameterError("method", self.method, f"must be one of {list(METHODS)}")
-        if self.starts < 1 or self.max_evaluations < 1:
-            raise ParameterError("starts", self.starts, "starts and max_evaluations must be >= 1")
+        for name in ("starts", "max_evaluations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ParameterError(name, value, "must be a whole number >= 1")
+        if self.workers is not None and (not isinstance(self.workers, int) or self.workers < 1):
+            raise ParameterError("workers", self.workers, "must be a whole number >= 1")
+
+
+def best_params(config: RunConfig, x) -> ControllerParams:
+    """The controller parameters of an optimiser's vector ``x`` for ``config``'s controller."""
+    return config.with_vector(x).controller
+
+
+def params_text(params: ControllerParams, digits: int = 5) -> str:
+    return " ".join(f"{name}={value:.{digits}g}" for name, value in params.as_dict().items())
 
 
 class Progress:
-    """Evaluations, best cost and gains so far, reported as the optimisation runs."""
+    """Evaluations, best cost and parameters so far, reported as the optimisation runs."""
 
-    def __init__(self, report: Callable[[str], None], every: int = 50,
+    def __init__(self, config: RunConfig, report: Callable[[str], None], every: int = 50,
                  on_update: Callable[[dict], None] | None = None) -> None:
+        self.config = config
         self.report = report
         self.every = every
         self.on_update = on_update
         self.evaluations = 0
         self.reused = 0
-        self.best: tuple[float, Gains] | None = None
+        self.best: tuple[float, np.ndarray] | None = None
 
-    def __call__(self, gains: Gains, cost: float, reused: bool = False) -> None:
+    def __call__(self, x: np.ndarray, cost: float, reused: bool = False) -> None:
         self.evaluations += 1
         self.reused += reused
         if self.best is None or cost < self.best[0]:
-            self.best = (cost, gains)
-        best, g = self.best
+            self.best = (cost, np.array(x, dtype=float))
+        best, at = self.best
+        params = best_params(self.config, at)
         if self.on_update:
             self.on_update({"evaluations": self.evaluations, "reused": self.reused,
-                            "best_cost": best, "kp": g.kp, "ki": g.ki, "kd": g.kd,
-                            "last_cost": cost})
+                            "best_cost": best, "controller": params.controller,
+                            **params.as_dict(), "last_cost": cost})
         if self.evaluations % self.every == 0:
             self.report(f"  {self.evaluations} evaluations ({self.reused} from the journal), "
-                        f"best {best:.6g} at kp={g.kp:.5g} ki={g.ki:.5g} kd={g.kd:.5g}")
+                        f"best {best:.6g} at {params_text(params)}")
 
 
 class _Counted:
@@ -84,29 +104,53 @@ class _Counted:
     def __init__(self, evaluate, progress: Progress) -> None:
         self.evaluate, self.progress = evaluate, progress
 
-    def __call__(self, gains: Gains) -> float:
-        cost = self.evaluate(gains)
-        self.progress(gains, cost)
+    def __call__(self, x: np.ndarray) -> float:
+        cost = self.evaluate(x)
+        self.progress(x, cost)
         return cost
+
+
+class GraphCost:
+    """x -> cost of a run through the ROS graph, recorded to a bag and read back from it: the
+    optimiser's graph backend (same interface as the in-process ``RunCost``), built on the
+    rig's public API (``Rig.run``)."""
+
+    def __init__(self, rig, cost: str, bag_dir: str | Path) -> None:
+        self.rig = rig
+        self.cost = cost
+        self.bag_dir = Path(bag_dir)
+        self.count = 0
+
+    def __call__(self, x) -> float:
+        from sma_nodes.bag import evaluate_bag
+
+        self.count += 1
+        bag = self.bag_dir / f"evaluation_{self.count:05d}"
+        if bag.exists():
+            shutil.rmtree(bag)  # left by an interrupted optimisation that is being resumed
+        params = x if isinstance(x, ControllerParams) else best_params(self.rig.config, x)
+        self.rig.run(params, bag=bag)
+        return evaluate_bag(bag).costs.value(self.cost)
 
 
 def run_optimisation(config: RunConfig, settings: OptimiseSettings,
                      report: Callable[[str], None] = lambda text: None,
                      on_update: Callable[[dict], None] | None = None) -> OptimiseResult:
-    """Multi-start optimisation on the chosen backend, with an optional journal. In process
-    without a journal the starts run in parallel (progress is then reported per start)."""
-    starts = starting_points(settings.starts, settings.seed, settings.given)
-    progress = Progress(report, on_update=on_update)
+    """Multi-start optimisation of ``config``'s controller on the chosen backend, with an
+    optional journal. In process without a journal the starts run in parallel (progress is
+    then reported per start). ``best_params(config, result.x)`` is the optimum."""
+    space = config.space()
+    starts = starting_points(space, settings.starts, settings.seed, settings.given)
+    progress = Progress(config, report, on_update=on_update)
 
     def on_start(result) -> None:
-        g = result.gains
-        report(f"  start {tuple(round(v, 4) for v in result.start)}: {result.cost:.6g} after "
-               f"{result.evaluations} runs (kp={g.kp:.5g}, ki={g.ki:.5g}, kd={g.kd:.5g})")
+        report(f"  start {tuple(round(float(v), 4) for v in result.start)}: {result.cost:.6g} "
+               f"after {result.evaluations} runs ({params_text(best_params(config, result.x))})")
 
     with ExitStack() as stack:
         pool = None
         if settings.backend == "graph":
-            from sma_nodes.rig import GraphCost, Rig
+            from sma_nodes.rig import Rig
 
             attach = settings.rig_namespace is not None
             rig = stack.enter_context(Rig(config, executor=settings.executor,
@@ -121,14 +165,16 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
         if settings.journal:
             from sma_nodes.journal import JournalCost
 
-            header = {"cost": settings.cost, "config": config.describe(), "starts": starts,
+            header = {"cost": settings.cost, "controller": config.controller_name,
+                      "parameters": list(space.names), "config": config.describe(),
+                      "starts": [list(map(float, s)) for s in starts],
                       "method": settings.method, "max_evaluations": settings.max_evaluations}
             journal = JournalCost(evaluate, settings.journal, header, on_evaluation=progress)
             stack.callback(journal.close)
             evaluate = journal
         elif pool is None:
             evaluate = _Counted(evaluate, progress)
-        result = optimise(evaluate, starts, method=settings.method,
+        result = optimise(evaluate, space, starts, method=settings.method,
                           max_evaluations=settings.max_evaluations, seed=settings.seed,
                           on_start=on_start, pool=pool)
     result.reused = progress.reused

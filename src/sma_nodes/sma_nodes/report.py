@@ -18,8 +18,15 @@ FIGURES = {"j1": "fig_6_1_j1_cross_evaluation.png", "j2": "fig_6_15_j2_cross_eva
            "j3": "fig_6_22_j3_cross_evaluation.png"}
 
 
+COMPARISON_FIGURE = "fig_controllers_comparison.png"
+
+
 def _label(frequency) -> str:
     return "step" if frequency == "step" else f"{frequency:g} Hz"
+
+
+def _params(params, digits: int = 4) -> str:
+    return ", ".join(f"{name}={value:.{digits}g}" for name, value in params.as_dict().items())
 
 
 def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
@@ -34,31 +41,12 @@ def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
              "(the thesis's gains plus seeded random ones); e_n of the thesis's gains is "
              "evaluated on this model too. The bar: study e_n <= thesis gains on this model.",
              ""]
-    for cost in study.cross:
-        lines += [f"## {TITLES[cost]}", "",
-                  "| frequency | thesis Kp, Ki, Kd | thesis e_n (printed) | thesis gains, this "
-                  "model | study Kp, Ki, Kd | study e_n | bar | beats printed (at its precision) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for r in (r for r in study.rows if r.row.cost == cost):
-            t, g = r.row.thesis_gains, r.gains
-            lines.append(
-                f"| {_label(r.row.frequency)} | {t.kp:g}, {t.ki:g}, {t.kd:g} | "
-                f"{r.row.thesis_printed_text} | {r.thesis_on_model:.6g} | {g.kp:.4f}, {g.ki:.4f}, "
-                f"{g.kd:.4f} | {r.normalized:.6g} | {'yes' if r.meets_bar else 'NO'} | "
-                f"{'yes' if r.beats_printed else 'no'} |")
-        lines += ["", f"Cross-evaluation (e_n of each optimal controller at each frequency) "
-                  f"and bandwidth at e* = {study.e_star[cost]:g}:", "",
-                  "| controller | " + " | ".join(_label(f) for f in study.frequencies[cost])
-                  + " | bandwidth |",
-                  "| --- |" + " --- |" * (len(study.frequencies[cost]) + 1)]
-        controllers = [r for r in study.rows if r.row.cost == cost]
-        for r, values, width in zip(controllers, study.cross[cost], study.bandwidth[cost]):
-            lines.append(f"| {_label(r.row.frequency)}-optimised | "
-                         + " | ".join(f"{v:.4f}" for v in values)
-                         + f" | {_label(width) if width is not None else 'none'} |")
-        lines += ["", f"![{cost}]({FIGURES[cost]})", ""]
-        _plot_cross(plt, study, cost, out / FIGURES[cost])
-    not_printed = [r for r in study.rows if not r.beats_printed]
+    for name in study.controllers:
+        for cost in study.cross[name]:
+            lines += _cost_section(plt, study, name, cost, out)
+    if len(study.controllers) > 1:
+        lines += _comparison_section(plt, study, out)
+    not_printed = [r for r in study.rows_of("pid") if not r.beats_printed]
     if not_printed:
         lines += ["## Rows where the model cannot reach the printed value", "",
                   "The optimum on this model stays above the thesis's printed e_n for: "
@@ -70,9 +58,10 @@ def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
                   "leaves open (sampling of the reference, r(0), number of cycles), not in "
                   "the search.", ""]
     # Fig. 6.5: the lowest-frequency optimum of the first cost (J1 at 0.02 Hz in the full study)
-    low = min((r for r in study.rows if r.row.frequency != "step"),
-              key=lambda r: (list(study.cross).index(r.row.cost), r.row.frequency))
-    config = RunConfig(SquareWave(float(low.row.frequency), cycles), low.gains)
+    first = study.controllers[0]
+    low = min((r for r in study.rows_of(first) if r.row.frequency != "step"),
+              key=lambda r: (list(study.cross[first]).index(r.row.cost), r.row.frequency))
+    config = RunConfig(SquareWave(float(low.row.frequency), cycles), low.params)
     run = simulate(config, keep_trajectory=True).trajectory
     _plot_run(plt, run, out / "fig_6_5_run.png", low)
     _plot_io_map(plt, run, out / "fig_6_14_input_output_map.png")
@@ -85,26 +74,114 @@ def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
     return out / "report.md"
 
 
+def _cost_section(plt, study: StudyResult, name: str, cost: str, out: Path) -> list[str]:
+    pid = name == "pid"
+    lines = [f"## {name}: {TITLES[cost]}", ""]
+    if pid:
+        lines += ["| frequency | thesis Kp, Ki, Kd | thesis e_n (printed) | thesis gains, this "
+                  "model | study Kp, Ki, Kd | study e_n | bar | beats printed (at its precision) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    else:
+        lines += ["| frequency | thesis PID gains, this model | study parameters | study e_n |",
+                  "| --- | --- | --- | --- |"]
+    for r in study.rows_of(name, cost):
+        if pid:
+            t, g = r.row.thesis_gains, r.params
+            lines.append(
+                f"| {_label(r.row.frequency)} | {t.kp:g}, {t.ki:g}, {t.kd:g} | "
+                f"{r.row.thesis_printed_text} | {r.thesis_on_model:.6g} | {g.kp:.4f}, "
+                f"{g.ki:.4f}, {g.kd:.4f} | {r.normalized:.6g} | "
+                f"{'yes' if r.meets_bar else 'NO'} | {'yes' if r.beats_printed else 'no'} |")
+        else:
+            lines.append(f"| {_label(r.row.frequency)} | {r.thesis_on_model:.6g} | "
+                         f"{_params(r.params)} | {r.normalized:.6g} |")
+    frequencies = study.frequencies[cost]
+    lines += ["", f"Cross-evaluation (e_n of each optimal controller at each frequency) "
+              f"and bandwidth at e* = {study.e_star[cost]:g}:", "",
+              "| controller | " + " | ".join(_label(f) for f in frequencies) + " | bandwidth |",
+              "| --- |" + " --- |" * (len(frequencies) + 1)]
+    for r, values, width in zip(study.rows_of(name, cost), study.cross[name][cost],
+                                study.bandwidth[name][cost]):
+        lines.append(f"| {_label(r.row.frequency)}-optimised | "
+                     + " | ".join(f"{v:.4f}" for v in values)
+                     + f" | {_label(width) if width is not None else 'none'} |")
+    figure = FIGURES[cost] if pid else FIGURES[cost].replace(".png", f"_{name}.png")
+    lines += ["", f"![{name} {cost}]({figure})", ""]
+    _plot_cross(plt, study, name, cost, out / figure)
+    return lines
+
+
+def _comparison_section(plt, study: StudyResult, out: Path) -> list[str]:
+    lines = ["## Controllers compared (thesis section 7.2)", "",
+             "Each controller optimised at every frequency of the thesis's tables (same "
+             "starts, seed and budget per row). e_n of each frequency's optimum; bandwidth "
+             "(Definition 4.1.1) through optimisation: the highest frequency whose optimum has "
+             "e_n < e*; 'one controller': the widest bandwidth of a single optimum over all "
+             "frequencies (cross-evaluation).", ""]
+    for cost in study.frequencies:
+        frequencies = study.frequencies[cost]
+        comparison = study.comparison(cost)
+        lines += [f"### {TITLES[cost]}, e* = {study.e_star[cost]:g}", "",
+                  "| controller | " + " | ".join(_label(f) for f in frequencies)
+                  + " | bandwidth | one controller |",
+                  "| --- |" + " --- |" * (len(frequencies) + 2)]
+        for name, data in comparison.items():
+            width, fixed = data["bandwidth"], data["fixed_bandwidth"]
+            lines.append(f"| {name} | " + " | ".join(f"{v:.4f}" for v in data["e_n"])
+                         + f" | {_label(width) if width is not None else 'none'} | "
+                         f"{_label(fixed) if fixed is not None else 'none'} |")
+        lines.append("")
+    lines += [f"![controllers]({COMPARISON_FIGURE})", ""]
+    _plot_comparison(plt, study, out / COMPARISON_FIGURE)
+    return lines
+
+
 def study_json(study: StudyResult) -> dict:
     return {
         "wall_time_s": study.wall_time_s, "runs": study.runs, "e_star": study.e_star,
-        "rows": [{"cost": r.row.cost, "frequency": r.row.frequency,
+        "controllers": list(study.controllers),
+        "rows": [{"controller": r.controller, "cost": r.row.cost, "frequency": r.row.frequency,
                   "thesis": {"kp": r.row.thesis_gains.kp, "ki": r.row.thesis_gains.ki,
                              "kd": r.row.thesis_gains.kd, "printed": r.row.thesis_printed_text,
                              "on_model": r.thesis_on_model},
-                  "kp": r.gains.kp, "ki": r.gains.ki, "kd": r.gains.kd,
+                  "parameters": r.params.as_dict(),
                   "normalized": r.normalized, "evaluations": r.evaluations,
                   "meets_bar": r.meets_bar, "beats_printed": r.beats_printed}
                  for r in study.rows],
-        "cross": {cost: {"frequencies": study.frequencies[cost], "e_n": m.tolist(),
-                         "bandwidth": study.bandwidth[cost]} for cost, m in study.cross.items()},
+        "cross": {name: {cost: {"frequencies": study.frequencies[cost], "e_n": m.tolist(),
+                                "bandwidth": study.bandwidth[name][cost]}
+                         for cost, m in by_cost.items()}
+                  for name, by_cost in study.cross.items()},
+        "comparison": {cost: study.comparison(cost) for cost in study.frequencies},
     }
 
 
-def _plot_cross(plt, study: StudyResult, cost: str, path: Path) -> None:
+def _plot_comparison(plt, study: StudyResult, path: Path) -> None:
+    costs = list(study.frequencies)
+    figure, axes = plt.subplots(1, len(costs), figsize=(5 * len(costs), 4.2), squeeze=False)
+    for axis, cost in zip(axes[0], costs):
+        frequencies = study.frequencies[cost]
+        for name, data in study.comparison(cost).items():
+            width = data["bandwidth"]
+            axis.plot(frequencies, data["e_n"], marker="o",
+                      label=f"{name} (bandwidth {_label(width) if width else 'none'})")
+        axis.axhline(study.e_star[cost], color="grey", linestyle=":", label="e*")
+        axis.set_xscale("log")
+        axis.set_xticks(frequencies, [f"{f:g}" for f in frequencies])
+        axis.minorticks_off()
+        axis.set_xlabel("reference frequency (Hz)")
+        axis.set_ylabel("normalized error e_n of the optimum")
+        axis.set_title(TITLES[cost])
+        axis.legend(fontsize=7)
+        axis.grid(True, which="both", alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def _plot_cross(plt, study: StudyResult, name: str, cost: str, path: Path) -> None:
     figure, axes = plt.subplots(figsize=(7, 4.5))
-    controllers = [r for r in study.rows if r.row.cost == cost]
-    for r, values in zip(controllers, study.cross[cost]):
+    for r, values in zip(study.rows_of(name, cost), study.cross[name][cost]):
         axes.plot(study.frequencies[cost], values, marker="o",
                   label=f"{_label(r.row.frequency)}-optimised")
     axes.axhline(study.e_star[cost], color="grey", linestyle=":", label="e*")
@@ -113,7 +190,7 @@ def _plot_cross(plt, study: StudyResult, cost: str, path: Path) -> None:
     axes.minorticks_off()
     axes.set_xlabel("reference frequency (Hz)")
     axes.set_ylabel("normalized error e_n")
-    axes.set_title(f"Normalized error of every optimal controller, {cost.upper()}")
+    axes.set_title(f"Normalized error of every optimal {name} controller, {cost.upper()}")
     axes.legend(fontsize=7)
     axes.grid(True, which="both", alpha=0.3)
     figure.tight_layout()
@@ -132,10 +209,9 @@ def _plot_run(plt, run, path: Path, result) -> None:
     axes[2].plot(run.t, run.current, ".", markersize=1.5)
     axes[2].set_ylabel("Current (A)")
     axes[2].set_xlabel("Time (s)")
-    g = result.gains
     axes[0].set_title(f"{_label(result.row.frequency)} reference, "
-                      f"{result.row.cost.upper()}-optimised controller "
-                      f"(Kp={g.kp:.3g}, Ki={g.ki:.3g}, Kd={g.kd:.3g})")
+                      f"{result.row.cost.upper()}-optimised {result.controller} "
+                      f"({_params(result.params, 3)})", fontsize=9)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -161,16 +237,17 @@ def _plot_io_map(plt, run, path: Path) -> None:
 
 def _plot_landscape(plt, landscape: dict, path: Path) -> None:
     figure, axes = plt.subplots(figsize=(6, 4.5))
-    kp, ki, values = landscape["kp"], landscape["ki"], landscape["values"]
-    contour = axes.contourf(kp, ki, values, levels=20, cmap="viridis")
+    x, y, values = landscape["x"], landscape["y"], landscape["values"]
+    contour = axes.contourf(x, y, values, levels=20, cmap="viridis")
     figure.colorbar(contour, label="normalized error e_n")
-    g = landscape["optimum"]
-    axes.plot([g.kp], [g.ki], "r*", markersize=12, label="optimum")
+    optimum = landscape["optimum"].vector()
+    axes.plot([optimum[0]], [optimum[1]], "r*", markersize=12, label="optimum")
     row = landscape["row"]
-    axes.set_xlabel("Kp")
-    axes.set_ylabel("Ki")
-    axes.set_title(f"{row.cost.upper()} at {_label(row.frequency)}, Kd = {landscape['kd']:.3g} "
-                   "(Fig. 6.3)")
+    names = landscape["names"]
+    axes.set_xlabel(names[0])
+    axes.set_ylabel(names[1])
+    fixed = ", ".join(f"{n} = {v:.3g}" for n, v in landscape["fixed"].items())
+    axes.set_title(f"{row.cost.upper()} at {_label(row.frequency)}, {fixed} (Fig. 6.3)")
     axes.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=110)

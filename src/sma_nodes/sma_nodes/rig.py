@@ -1,6 +1,7 @@
 """The rig runner: starts the plant, controller and reference nodes as separate processes
 (without ``ros2 launch``), records every run in process, and runs the closed loop through the
-ROS graph in lockstep. A ``Rig`` stays up between runs, so runs can repeat with new gains."""
+ROS graph in lockstep. A ``Rig`` stays up between runs, so runs can repeat with new controller
+parameters."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sma_nodes import topics
-from sma_nodes.core import CostAccumulator, Gains, RunConfig, RunResult, Trajectory
+from sma_nodes.core import ControllerParams, CostAccumulator, RunConfig, RunResult, Trajectory
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
 from sma_nodes.nodes.base import EXECUTORS, STATUS_QOS, make_executor
 from sma_nodes.nodes.config import PEER_TIMEOUT_S, node_parameters
@@ -104,9 +105,11 @@ class Rig:
                 tail = (self.log_dir / f"{name}.log").read_text(errors="replace")[-400:]
                 raise SmaError(f"the {name} node exited with status {code}: {tail.strip()}")
 
-    def run(self, gains: Gains | None = None, bag: str | Path | None = None) -> RunResult:
-        """One lockstep run (with new gains if given); recorded to ``bag`` if given."""
-        return self.client.run(gains or self.config.gains, bag)
+    def run(self, params: ControllerParams | None = None,
+            bag: str | Path | None = None) -> RunResult:
+        """One lockstep run (with new controller parameters if given, of the rig's
+        controller); recorded to ``bag`` if given."""
+        return self.client.run(params or self.config.controller, bag)
 
     def close(self) -> None:
         """SIGINT every node, wait, kill what is left; shut the client down."""
@@ -133,7 +136,8 @@ class Rig:
 
 
 class _Client:
-    """In-process node that sets gains, resets and starts runs, and records them."""
+    """In-process node that sets the controller's parameters, resets and starts runs, and
+    records them."""
 
     def __init__(self, rig: Rig) -> None:
         self.rig = rig
@@ -209,16 +213,17 @@ class _Client:
             raise SmaError(f"{name} {verb} refused: {response.message}")
         return response.message
 
-    def set_gains(self, gains: Gains) -> None:
+    def set_controller(self, params: ControllerParams) -> None:
+        """Set the controller node's parameters (any plug-in: its names from the schema)."""
         self.spin(lambda: self.parameters.services_are_ready(),
                   "the controller's parameter services", self.rig.ready_timeout)
-        future = self.parameters.set_parameters([Parameter("kp", value=gains.kp),
-                                                 Parameter("ki", value=gains.ki),
-                                                 Parameter("kd", value=gains.kd)])
-        self.spin(future.done, "the controller to set its gains", self.rig.timeout)
+        values = params.as_dict() if isinstance(params, ControllerParams) else vars(params)
+        future = self.parameters.set_parameters(
+            [Parameter(name, value=float(value)) for name, value in values.items()])
+        self.spin(future.done, "the controller to set its parameters", self.rig.timeout)
         for result in future.result().results:
             if not result.successful:
-                raise SmaError(f"controller refused the gains {gains}: {result.reason}")
+                raise SmaError(f"controller refused the parameters {params}: {result.reason}")
 
     def connected(self) -> bool:
         """Every node (and the recorder) sees every peer it needs, from its own side."""
@@ -239,8 +244,8 @@ class _Client:
         return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
                    if not s.topic_name.startswith("/parameter_events"))
 
-    def run(self, gains: Gains, bag: str | Path | None) -> RunResult:
-        config = self.rig.config.with_gains(gains)
+    def run(self, params: ControllerParams, bag: str | Path | None) -> RunResult:
+        config = self.rig.config.with_controller(params)
         scratch = None
         if bag is None:
             scratch = Path(tempfile.mkdtemp(prefix="sma_rig_bag_"))
@@ -253,7 +258,7 @@ class _Client:
         try:
             if not self.checked:
                 self.check_attached()
-            self.set_gains(gains)
+            self.set_controller(params)
             for name in ("controller", "reference", "plant"):
                 self.call(name, "reset")
             self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
@@ -298,27 +303,6 @@ class _Client:
     def destroy(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
-
-
-class GraphCost:
-    """gains -> cost of a run through the ROS graph, recorded to a bag and read back from it:
-    the optimiser's graph backend (same interface as the in-process ``RunCost``)."""
-
-    def __init__(self, rig: Rig, cost: str, bag_dir: str | Path) -> None:
-        self.rig = rig
-        self.cost = cost
-        self.bag_dir = Path(bag_dir)
-        self.count = 0
-
-    def __call__(self, gains: Gains) -> float:
-        from sma_nodes.bag import evaluate_bag
-
-        self.count += 1
-        bag = self.bag_dir / f"evaluation_{self.count:05d}"
-        if bag.exists():
-            shutil.rmtree(bag)  # left by an interrupted optimisation that is being resumed
-        self.rig.run(gains, bag=bag)
-        return evaluate_bag(bag).costs.value(self.cost)
 
 
 def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",

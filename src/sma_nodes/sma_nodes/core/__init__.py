@@ -1,12 +1,14 @@
-"""The numerical core: model, controller, references, schedules, costs and optimiser.
+"""The numerical core: model, controllers, references, schedules, costs and optimiser.
 
 Pure Python on numpy/scipy (numba compiles the run loop when it is installed); nothing here
 imports ROS, so the core runs, and is tested, without a ROS installation.
 """
 
+from sma_nodes.core.controllers import ControllerParams
+from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.costs import COSTS, CostAccumulator, Costs, compute_costs
-from sma_nodes.core.model import Pid, Plant, Preisach
-from sma_nodes.core.params import CurrentLimits, FodSurface, Gains, Wire
+from sma_nodes.core.model import Controller, Pid, Plant, Preisach
+from sma_nodes.core.params import CurrentLimits, FodSurface, Wire
 from sma_nodes.core.reference import Reference, SquareWave, Step, reference_from_dict
 from sma_nodes.core.schedule import SCHEMES, Scheme
 from sma_nodes.core.simulate import RunConfig, RunResult, Trajectory, run_cost, simulate
@@ -14,6 +16,8 @@ from sma_nodes.core.simulate import RunConfig, RunResult, Trajectory, run_cost, 
 __all__ = [
     "COSTS",
     "SCHEMES",
+    "Controller",
+    "ControllerParams",
     "CostAccumulator",
     "Costs",
     "CurrentLimits",

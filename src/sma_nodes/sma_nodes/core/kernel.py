@@ -1,9 +1,10 @@
-"""The model's one implementation: Preisach update, heating step, PID step and the run loop.
+"""The model's one implementation: Preisach update, heating step and the run loop.
 
 Written in the subset of Python that numba compiles; without numba (or with
 ``NUMBA_DISABLE_JIT=1``) the very same functions run interpreted. Nodes call the single-step
 functions, ``simulate`` calls ``run_steps``, which calls the same single-step functions: there is
-no second copy of the model that could drift.
+no second copy of the model that could drift. Controllers (``core/controllers``) are compiled
+step functions of one signature, passed to ``run_steps`` as a first-class function.
 
 State lives in small numpy arrays so that it can be mutated in place from compiled code:
 
@@ -12,7 +13,7 @@ State lives in small numpy arrays so that it can be mutated in place from compil
   ``meta[0]`` = corner count. The output is ``cum[n-1] + y_base``, so an update costs one or two
   exponentials instead of the sum over every corner that B.2 recomputes.
 * ``plant``: ``[T (°C), y (mm)]``.
-* ``pid``: ``[integral, previous error, previous sample time (ns), has previous sample]``.
+* a controller's state: its own small array (see its module).
 """
 
 from __future__ import annotations
@@ -23,14 +24,27 @@ import os
 try:  # the compiler is optional: the package works, slowly, without it
     if os.environ.get("SMA_NODES_NO_NUMBA"):
         raise ImportError("numba disabled by SMA_NODES_NO_NUMBA")
-    from numba import njit
+    from numba import njit, types
 
     HAVE_NUMBA = os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
+    _F = types.float64
+    _VECTOR = types.float64[::1]
+    # a controller's step: (parameters, state, reference, contraction, t_ns, limits) -> current
+    CONTROLLER_SIGNATURE = _F(_VECTOR, _VECTOR, _F, _F, _F, _VECTOR)
+
+    def _readonly(dtype):
+        return types.Array(dtype, 1, "C", readonly=True)
+
+    RUN_SIGNATURE = types.int64(
+        types.FunctionType(CONTROLLER_SIGNATURE), _VECTOR, _VECTOR, _VECTOR,
+        _readonly(types.int64), _readonly(_F), _readonly(types.int8), _VECTOR, _VECTOR, _VECTOR,
+        types.float64[:, ::1], types.int64[::1], _VECTOR, _VECTOR, _VECTOR)
 except ImportError:  # pragma: no cover - exercised by a subprocess test
     HAVE_NUMBA = False
+    CONTROLLER_SIGNATURE = RUN_SIGNATURE = None
 
     def njit(*args, **kwargs):  # type: ignore[no-redef]
-        """Stand-in decorator: leave the function interpreted."""
+        """Stand-in decorator: leave the function interpreted (also for ``njit(signature)``)."""
         if len(args) == 1 and callable(args[0]) and not kwargs:
             return args[0]
         return lambda function: function
@@ -53,14 +67,6 @@ NS = 1e-9  # seconds per nanosecond
 def fod_from_exp(e_alpha, e_beta, p):
     """F of eq. 5.4 from e_alpha = exp(-x2 (alpha + x3)) and e_beta = exp(-x4 (beta + x5))."""
     return p[FOD_C1] * (p[FOD_EMIN] - e_beta) / ((1.0 + e_alpha) * (1.0 + e_beta)) + p[FOD_YBASE]
-
-
-@njit(cache=True)
-def fod(alpha, beta, p):
-    """F(alpha, beta) of eq. 5.4: output after rising to alpha from negative saturation and
-    falling to beta."""
-    return fod_from_exp(math.exp(-p[FOD_X2] * (alpha + p[FOD_X3])),
-                        math.exp(-p[FOD_X4] * (beta + p[FOD_X5])), p)
 
 
 @njit(cache=True, inline="always")
@@ -189,36 +195,16 @@ def plant_step(current, dt, rk4, w, p, plant, stairs, meta):
     return y
 
 
-@njit(cache=True, inline="always")
-def pid_step(reference, contraction, t_ns, gains, limits, pid):
-    """One controller sample at time ``t_ns`` (ns, as a float): return the current (A) to hold
-    until the next sample.
-
-    Trapezoid integral, backward-difference derivative over the last sample interval (the
-    first sample has no derivative: e_{-1} = e_0), output clamped to the limits; while the
-    reference is 0 the current is 0 and the integral is reset (Appendix B.1).
-    """
-    error = reference - contraction
-    derivative = 0.0
-    if pid[3] != 0.0:
-        dt = (t_ns - pid[2]) * NS
-        pid[0] += 0.5 * (pid[1] + error) * dt
-        derivative = (error - pid[1]) / dt
-    pid[1] = error
-    pid[2] = t_ns
-    pid[3] = 1.0
-    if reference == 0.0:
-        pid[0] = 0.0
-        return 0.0
-    current = gains[1] * pid[0] + gains[0] * error + gains[2] * derivative
-    return min(max(current, limits[0]), limits[1])
-
-
-@njit(cache=True)
-def run_steps(t_ns, reference, rk4, gains, limits, w, p, plant, pid, stairs, meta,
+@njit(RUN_SIGNATURE, cache=True)
+def run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant, stairs, meta,
               y_out, temp_out, current_out):
-    """Closed loop over samples 0..m-1 of a chunk: controller at sample j, then the plant to
-    sample j+1. ``t_ns`` has m+1 entries. Writes current_out[j], y_out[j+1], temp_out[j+1].
+    """Closed loop over samples 0..m-1 of a chunk: the controller ``step`` at sample j, then the
+    plant to sample j+1. ``t_ns`` has m+1 entries. Writes current_out[j], y_out[j+1],
+    temp_out[j+1].
+
+    ``step`` is any controller's compiled step function (``CONTROLLER_SIGNATURE``: parameters,
+    state, reference, contraction, time in ns, current limits -> current); numba types it as a
+    first-class function, so this one loop, compiled once and cached, runs every controller.
 
     Returns the number of steps done: fewer than m only when the staircase needs more room
     (the caller grows it and calls again from there).
@@ -228,9 +214,17 @@ def run_steps(t_ns, reference, rk4, gains, limits, w, p, plant, pid, stairs, met
     for j in range(m):
         if meta[0] + 2 > capacity:
             return j
-        current = pid_step(reference[j], plant[1], float(t_ns[j]), gains, limits, pid)
+        current = step(cparams, cstate, reference[j], plant[1], float(t_ns[j]), limits)
         current_out[j] = current
         dt = (t_ns[j + 1] - t_ns[j]) * NS
         y_out[j + 1] = plant_step(current, dt, rk4[j] != 0, w, p, plant, stairs, meta)
         temp_out[j + 1] = plant[0]
     return m
+
+
+def controller(function):
+    """Compile a controller's step function with ``CONTROLLER_SIGNATURE`` (cached), so that
+    ``run_steps`` can take it as a first-class function; interpreted without numba."""
+    if CONTROLLER_SIGNATURE is None:
+        return function
+    return njit(CONTROLLER_SIGNATURE, cache=True)(function)

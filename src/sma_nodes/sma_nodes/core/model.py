@@ -1,5 +1,5 @@
 """Object wrappers over the kernel's state arrays: the Preisach simulator, the wire (plant) and
-the PID controller. Nodes and tests use these; the fast run loop uses the same arrays."""
+any controller. Nodes and tests use these; the fast run loop uses the same arrays."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ import math
 
 import numpy as np
 
-from sma_nodes.core import kernel
-from sma_nodes.core.params import CurrentLimits, FodSurface, Gains, Wire
+from sma_nodes.core import controllers, kernel
+from sma_nodes.core.controllers import ControllerParams
+from sma_nodes.core.controllers.pid import Gains
+from sma_nodes.core.params import CurrentLimits, FodSurface, Wire
 from sma_nodes.errors import ParameterError
 
 MAX_CORNERS = 1 << 22  # a staircase this long means a pathological input; refuse to grow on
@@ -106,23 +108,34 @@ class Plant:
                                  p.packed, self.state, p.stairs, p.meta)
 
 
-class Pid:
-    """The PID controller of eq. 4.1 at the step grid (see ``kernel.pid_step``)."""
+class Controller:
+    """Any registered controller at the step grid: its parameters packed for its compiled step
+    function, its state, the current limits. Nodes and tests use this; ``simulate`` passes the
+    same arrays to the kernel's run loop."""
 
-    def __init__(self, gains: Gains, limits: CurrentLimits | None = None) -> None:
-        self.gains = gains
+    def __init__(self, params: ControllerParams, limits: CurrentLimits | None = None,
+                 wire: Wire | None = None, surface: FodSurface | None = None) -> None:
+        self.spec = controllers.spec_of(params)
+        self.wire = wire or Wire()
+        self.surface = surface or FodSurface()
         self.limits = limits or CurrentLimits()
-        self.state = np.zeros(4)
+        self.params = params
+        self.state = np.zeros(self.spec.state_size)
+        self.reset()
 
     @property
-    def gains(self) -> Gains:
-        return self._gains
+    def params(self) -> ControllerParams:
+        return self._params
 
-    @gains.setter
-    def gains(self, gains: Gains) -> None:
-        """New gains take effect at the next sample; the integral is kept."""
-        self._gains = gains
-        self.packed_gains = gains.packed()
+    @params.setter
+    def params(self, params: ControllerParams) -> None:
+        """New parameters take effect at the next sample; the state is kept."""
+        if params.controller != self.spec.name:
+            raise ParameterError("controller", params.controller,
+                                 f"this controller is {self.spec.name!r}")
+        self._params = params
+        self.packed = np.ascontiguousarray(self.spec.pack(params, self.wire, self.surface),
+                                           dtype=float)
 
     @property
     def limits(self) -> CurrentLimits:
@@ -134,15 +147,34 @@ class Pid:
         self.packed_limits = limits.packed()
 
     def reset(self) -> None:
-        self.state[:] = 0.0
+        self.spec.init(self.packed, self.state)
+        self._last_t = None
 
     def step(self, reference: float, contraction: float, t_ns: int) -> float:
         """One sample at time ``t_ns`` (integer ns); return the current (A)."""
         for name, value in (("reference", reference), ("contraction", contraction)):
             if not math.isfinite(value):
                 raise ParameterError(name, value, "must be finite")
-        if self.state[3] and t_ns <= self.state[2]:
+        if self._last_t is not None and t_ns <= self._last_t:
             raise ParameterError("t_ns", t_ns, f"must be after the previous sample "
-                                 f"{int(self.state[2])} ns")
-        return kernel.pid_step(float(reference), float(contraction), float(t_ns),
-                               self.packed_gains, self.packed_limits, self.state)
+                                 f"{int(self._last_t)} ns")
+        self._last_t = t_ns
+        return self.spec.step(self.packed, self.state, float(reference), float(contraction),
+                              float(t_ns), self.packed_limits)
+
+    _last_t: int | None = None
+
+
+class Pid(Controller):
+    """The PID controller of eq. 4.1 (``controllers.pid``), with ``gains`` for its parameters."""
+
+    def __init__(self, gains: Gains, limits: CurrentLimits | None = None) -> None:
+        super().__init__(gains, limits)
+
+    @property
+    def gains(self) -> Gains:
+        return self.params
+
+    @gains.setter
+    def gains(self, gains: Gains) -> None:
+        self.params = gains

@@ -1,19 +1,19 @@
-"""Physical and numerical parameter sets, with the thesis's values as defaults.
+"""Physical parameter sets, with the thesis's values as defaults, declared in the run schema.
 
-Every dataclass validates itself on construction and raises :class:`ParameterError` naming the
-field and the bad value, so that an invalid model can never be simulated.
+Every dataclass validates itself on construction (ranges from ``schema.param``, cross-field
+checks in ``validate``) and raises :class:`ParameterError` naming the field and the bad value,
+so that an invalid model can never be simulated.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
+from sma_nodes.core.schema import check_fields, param
 from sma_nodes.errors import ParameterError
-
-LN100 = math.log(100.0)
 
 
 def check_finite(owner: str, name: str, value: float) -> float:
@@ -40,37 +40,40 @@ def check_range(owner: str, name: str, value: float, low: float | None = None,
 
 
 class _Validated:
-    """Mixin: check every field is finite; subclasses add their own range checks."""
+    """Mixin: check every field declared in the run schema (type and range, see
+    ``schema.param``); subclasses add their cross-field checks in ``validate``."""
 
     def __post_init__(self) -> None:
-        for item in fields(self):  # type: ignore[arg-type]
-            value = getattr(self, item.name)
-            if isinstance(value, (int, float)) and not isinstance(value, bool):
-                object.__setattr__(self, item.name,
-                                   check_finite(type(self).__name__, item.name, value))
+        check_fields(self)
         self.validate()
 
-    def validate(self) -> None:  # pragma: no cover - overridden
-        """Range checks of the subclass."""
+    def validate(self) -> None:
+        """Cross-field checks of the subclass."""
 
 
 @dataclass(frozen=True)
 class FodSurface(_Validated):
     """The fitted first-order-descending surface of eq. 5.4 (Table 5.1)."""
 
-    x2: float = 0.0483
-    x3: float = -47.2120
-    x4: float = 0.1041
-    x5: float = -23.7060
-    u_max: float = 174.1
-    u_min: float = 0.0
-    y_sat: float = 12.54  # y(u_max, u_max): output at positive saturation, mm
-    y_base: float = 0.0  # y(u_max, u_min): output at negative saturation, mm
+    x2: float = param(0.0483, low=0.0, high=10.0, low_open=True, unit="1/°C",
+                      doc="x2 of eq. 5.4 (alpha slope)")
+    x3: float = param(-47.2120, low=-1000.0, high=1000.0, unit="°C",
+                      doc="x3 of eq. 5.4 (alpha offset)")
+    x4: float = param(0.1041, low=0.0, high=10.0, low_open=True, unit="1/°C",
+                      doc="x4 of eq. 5.4 (beta slope)")
+    x5: float = param(-23.7060, low=-1000.0, high=1000.0, unit="°C",
+                      doc="x5 of eq. 5.4 (beta offset)")
+    u_max: float = param(174.1, low=-1000.0, high=1000.0, unit="°C above ambient",
+                         doc="input of positive saturation")
+    u_min: float = param(0.0, low=-1000.0, high=1000.0, unit="°C above ambient",
+                         doc="input of negative saturation")
+    y_sat: float = param(12.54, low=-1000.0, high=1000.0, unit="mm",
+                         doc="output at positive saturation, y(u_max, u_max)")
+    y_base: float = param(0.0, low=-1000.0, high=1000.0, unit="mm",
+                          doc="output at negative saturation, y(u_max, u_min)")
 
     def validate(self) -> None:
         name = type(self).__name__
-        check_range(name, "x2", self.x2, 0.0, low_open=True)
-        check_range(name, "x4", self.x4, 0.0, low_open=True)
         if self.u_max <= self.u_min:
             raise ParameterError(f"{name}.u_max", self.u_max,
                                  f"must be > u_min = {self.u_min:g}")
@@ -107,27 +110,29 @@ class FodSurface(_Validated):
 class Wire(_Validated):
     """The NiTi wire and its heating model (eq. 5.2-5.8, Tables 5.2 and 5.3). SI units, °C."""
 
-    length: float = 0.380  # m
-    diameter: float = 0.3048e-3  # m (12 mil)
-    density: float = 6500.0  # kg/m^3
-    convection: float = 75.0  # h, W/m^2 °C
-    heat_capacity: float = 460.0  # c_0, J/kg °C
-    r_austenite: float = 4.5  # Ω
-    r_martensite: float = 5.0  # Ω
-    a_s: float = 53.0  # °C
-    a_f: float = 80.0
-    m_s: float = 47.0
-    m_f: float = 19.0
-    latent_heat: float = 0.0618  # H, as in the thesis code (Appendix B.1)
-    t_ambient: float = 25.0  # °C
-    y_max: float = 12.54  # maximum contraction, mm (eq. 5.5)
+    length: float = param(0.380, low=1e-3, high=10.0, unit="m", doc="wire length")
+    diameter: float = param(0.3048e-3, low=1e-6, high=1e-2, unit="m",
+                            doc="wire diameter (12 mil)")
+    density: float = param(6500.0, low=1.0, high=1e5, unit="kg/m^3", doc="density")
+    convection: float = param(75.0, low=1e-3, high=1e4, unit="W/m^2 °C",
+                              doc="convection coefficient h")
+    heat_capacity: float = param(460.0, low=1.0, high=1e5, unit="J/kg °C",
+                                 doc="specific heat c_0")
+    r_austenite: float = param(4.5, low=1e-3, high=1e3, unit="ohm", doc="resistance R_a")
+    r_martensite: float = param(5.0, low=1e-3, high=1e3, unit="ohm", doc="resistance R_m")
+    a_s: float = param(53.0, low=-100.0, high=500.0, unit="°C", doc="austenite start A_s")
+    a_f: float = param(80.0, low=-100.0, high=500.0, unit="°C", doc="austenite finish A_f")
+    m_s: float = param(47.0, low=-100.0, high=500.0, unit="°C", doc="martensite start M_s")
+    m_f: float = param(19.0, low=-100.0, high=500.0, unit="°C", doc="martensite finish M_f")
+    latent_heat: float = param(0.0618, low=0.0, high=1e6, unit="",
+                               doc="H of eq. 5.7-5.8 (thesis code, Appendix B.1)")
+    t_ambient: float = param(25.0, low=-50.0, high=100.0, unit="°C",
+                             doc="ambient temperature")
+    y_max: float = param(12.54, low=1e-3, high=1e3, unit="mm",
+                         doc="maximum contraction (eq. 5.5)")
 
     def validate(self) -> None:
         name = type(self).__name__
-        for positive in ("length", "diameter", "density", "convection", "heat_capacity",
-                         "r_austenite", "r_martensite", "y_max"):
-            check_range(name, positive, getattr(self, positive), 0.0, low_open=True)
-        check_range(name, "latent_heat", self.latent_heat, 0.0)
         if self.a_f <= self.a_s:
             raise ParameterError(f"{name}.a_f", self.a_f, f"must be > a_s = {self.a_s:g}")
         if self.m_s <= self.m_f:
@@ -164,30 +169,15 @@ class Wire(_Validated):
 
 
 @dataclass(frozen=True)
-class Gains(_Validated):
-    """PID gains (eq. 4.1); non-negative as in the thesis."""
-
-    kp: float
-    ki: float
-    kd: float
-
-    def validate(self) -> None:
-        for name in ("kp", "ki", "kd"):
-            check_range("Gains", name, getattr(self, name), 0.0)
-
-    def packed(self) -> np.ndarray:
-        return np.array([self.kp, self.ki, self.kd])
-
-
-@dataclass(frozen=True)
 class CurrentLimits(_Validated):
     """Saturation of the controller output, A (Table 5.2: 1 A; no active cooling: 0 A)."""
 
-    low: float = 0.0
-    high: float = 1.0
+    low: float = param(0.0, low=0.0, high=100.0, unit="A", name="current_min",
+                       doc="lower current limit (no active cooling: 0)")
+    high: float = param(1.0, low=0.0, high=100.0, unit="A", name="current_max",
+                        doc="upper current limit (Table 5.2: 1 A)")
 
     def validate(self) -> None:
-        check_range("CurrentLimits", "low", self.low, 0.0)
         if self.high <= self.low:
             raise ParameterError("CurrentLimits.high", self.high,
                                  f"must be > low = {self.low:g}")

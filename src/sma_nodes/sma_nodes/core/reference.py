@@ -11,26 +11,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sma_nodes.core.params import _Validated, check_range
+from sma_nodes.core.params import _Validated
+from sma_nodes.core.schema import Spec, param, specs
 from sma_nodes.errors import ParameterError
 
 AMPLITUDE_MM = 8.0  # q of eq. 6.1
+MAX_CYCLES = 1_000_000  # bounds the switch times a run keeps (16 MB at most)
+MAX_DURATION_S = 1e7
+KINDS = ("square", "step")
+KIND = Spec("reference", str, "square", description="reference signal: square (eq. 6.1) or "
+            "step", choices=KINDS, read_only=True)
 
 
 @dataclass(frozen=True)
 class SquareWave(_Validated):
     """r = q on ((i-1)τ, (i-1/2)τ], r = 0 on ((i-1/2)τ, iτ], i = 1..n (and r(0) = 0)."""
 
-    frequency: float
-    cycles: int = 5
-    amplitude: float = AMPLITUDE_MM
-
-    def validate(self) -> None:
-        check_range("SquareWave", "frequency", self.frequency, 0.0, 1000.0, low_open=True)
-        check_range("SquareWave", "amplitude", self.amplitude, 0.0, low_open=True)
-        if int(self.cycles) != self.cycles or self.cycles < 1:
-            raise ParameterError("SquareWave.cycles", self.cycles, "must be a whole number >= 1")
-        object.__setattr__(self, "cycles", int(self.cycles))
+    frequency: float = param(0.25, low=1e-4, high=1000.0, unit="Hz",
+                             doc="square wave frequency 1/tau")
+    cycles: int = param(5, low=1, high=MAX_CYCLES, doc="whole cycles of the square wave")
+    amplitude: float = param(AMPLITUDE_MM, low=1e-3, high=100.0, unit="mm",
+                             doc="reference amplitude q")
 
     @property
     def kind(self) -> str:
@@ -72,12 +73,10 @@ class SquareWave(_Validated):
 class Step(_Validated):
     """r = q for all 0 < t <= duration (and r(0) = 0)."""
 
-    duration: float = 50.0
-    amplitude: float = AMPLITUDE_MM
-
-    def validate(self) -> None:
-        check_range("Step", "duration", self.duration, 0.0, 1e7, low_open=True)
-        check_range("Step", "amplitude", self.amplitude, 0.0, low_open=True)
+    duration: float = param(50.0, low=1e-3, high=MAX_DURATION_S, unit="s",
+                            doc="step duration")
+    amplitude: float = param(AMPLITUDE_MM, low=1e-3, high=100.0, unit="mm",
+                             doc="reference amplitude q")
 
     @property
     def kind(self) -> str:
@@ -106,11 +105,35 @@ class Step(_Validated):
 Reference = SquareWave | Step
 
 
+CLASSES = {"square": SquareWave, "step": Step}
+
+
+def reference_specs() -> tuple[Spec, ...]:
+    """The reference's run parameters: its kind, then the fields of both kinds (once each)."""
+    seen: dict[str, Spec] = {KIND.name: KIND}
+    for cls in CLASSES.values():
+        for spec in specs(cls):
+            seen.setdefault(spec.name, spec)
+    return tuple(seen.values())
+
+
+def reference_from_values(values: dict) -> Reference:
+    """The reference from flat parameter values (kind ``reference`` and the kind's fields;
+    missing fields take their defaults)."""
+    kind = KIND.check(values.get("reference", KIND.default))
+    cls = CLASSES[kind]
+    return cls(**{s.name: values[s.name] for s in specs(cls) if s.name in values})
+
+
 def reference_from_dict(data: dict) -> Reference:
     """Inverse of ``describe()`` (used to read a run's configuration back from a bag)."""
-    if data.get("kind") == "square":
-        return SquareWave(frequency=data["frequency"], cycles=data["cycles"],
-                          amplitude=data["amplitude"])
-    if data.get("kind") == "step":
-        return Step(duration=data["duration"], amplitude=data["amplitude"])
-    raise ParameterError("reference.kind", data.get("kind"), "must be 'square' or 'step'")
+    if not isinstance(data, dict) or data.get("kind") not in CLASSES:
+        raise ParameterError("reference.kind", data.get("kind") if isinstance(data, dict)
+                             else data, f"must be one of {list(KINDS)}")
+    cls = CLASSES[data["kind"]]
+    names = {s.name for s in specs(cls)}
+    unknown = set(data) - names - {"kind"}
+    if unknown:
+        raise ParameterError("reference", sorted(unknown), f"unknown for a {data['kind']} "
+                             f"reference (known: {', '.join(sorted(names))})")
+    return cls(**{k: v for k, v in data.items() if k != "kind"})

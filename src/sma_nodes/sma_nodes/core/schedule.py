@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sma_nodes.core.params import _Validated, check_range
+from sma_nodes.core.params import _Validated
 from sma_nodes.core.reference import Reference
-from sma_nodes.errors import ParameterError
+from sma_nodes.core.schema import param
 
 # scheme name -> (variable step?, RK4 on fine steps?, RK4 on coarse steps?)
 SCHEMES: dict[str, tuple[bool, bool, bool]] = {
@@ -35,18 +35,16 @@ CHUNK_STEPS = 1 << 16  # steps per chunk when streaming a run
 class Scheme(_Validated):
     """A named time-stepping scheme; ``dt`` applies to the fixed schemes only."""
 
-    name: str = "v-fd"
-    dt: float = 1e-3
-    fine_dt: float = 1e-3
-    coarse_dt: float = 1e-2
-    fine_window: float = 1.0
-
-    def validate(self) -> None:
-        if self.name not in SCHEMES:
-            raise ParameterError("Scheme.name", self.name, f"must be one of {sorted(SCHEMES)}")
-        for name in ("dt", "fine_dt", "coarse_dt"):
-            check_range("Scheme", name, getattr(self, name), 1e-6, 10.0)
-        check_range("Scheme", "fine_window", self.fine_window, 0.0)
+    name: str = param("v-fd", choices=tuple(sorted(SCHEMES)), name="scheme", read_only=True,
+                      doc="time stepping scheme (section 5.2, Table 5.4)")
+    dt: float = param(1e-3, low=1e-5, high=10.0, unit="s", read_only=True,
+                      doc="step of the fixed schemes fd/rk4 and of realtime mode")
+    fine_dt: float = param(1e-3, low=1e-5, high=10.0, unit="s", read_only=True,
+                           doc="variable schemes: step after each switch")
+    coarse_dt: float = param(1e-2, low=1e-5, high=10.0, unit="s", read_only=True,
+                             doc="variable schemes: step for the rest of each half period")
+    fine_window: float = param(1.0, low=0.0, high=1e7, unit="s", read_only=True,
+                               doc="variable schemes: time after each switch on fine_dt")
 
     @property
     def variable(self) -> bool:

@@ -1,46 +1,145 @@
-"""Closed-loop runs in process: the reference, the PID controller and the wire, streamed in
-chunks so that a run of any length needs bounded memory."""
+"""Closed-loop runs in process: the reference, a controller and the wire, streamed in chunks so
+that a run of any length needs bounded memory; and ``RunConfig``, everything a run is made of."""
 
 from __future__ import annotations
 
 import functools
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from sma_nodes.core import kernel
+from sma_nodes.core import controllers, kernel
+from sma_nodes.core.controllers import ControllerParams
+from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.costs import CostAccumulator, Costs
-from sma_nodes.core.model import Pid, Plant
-from sma_nodes.core.params import CurrentLimits, FodSurface, Gains, Wire
-from sma_nodes.core.reference import Reference, SquareWave
+from sma_nodes.core.model import Controller, Plant
+from sma_nodes.core.params import CurrentLimits, FodSurface, Wire
+from sma_nodes.core.reference import (
+    Reference,
+    SquareWave,
+    reference_from_dict,
+    reference_from_values,
+    reference_specs,
+)
 from sma_nodes.core.schedule import CHUNK_STEPS, Scheme
+from sma_nodes.core.schema import Spec, build, dump, specs
+from sma_nodes.core.space import SearchSpace
+from sma_nodes.errors import ParameterError
+
+CONTROLLER = Spec("controller", str, "pid", description="controller plug-in (sma-rig "
+                  "controllers lists them)", read_only=True)
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Everything that determines a run."""
+    """Everything that determines a run (frozen and picklable: worker processes evaluate it).
+
+    ``controller`` is the parameter dataclass of a registered controller (``Gains`` for
+    ``pid``); its type names the plug-in.
+    """
 
     reference: Reference
-    gains: Gains
+    controller: ControllerParams = field(default_factory=Gains)
     scheme: Scheme = field(default_factory=Scheme)
     wire: Wire = field(default_factory=Wire)
     surface: FodSurface = field(default_factory=FodSurface)
     limits: CurrentLimits = field(default_factory=CurrentLimits)
 
-    def describe(self) -> dict:
-        """A JSON-able description (stored in bags as the run's configuration)."""
-        from dataclasses import asdict
+    def __post_init__(self) -> None:
+        if not isinstance(self.controller, ControllerParams):
+            raise ParameterError("controller", self.controller,
+                                 "must be a registered controller's parameters")
+        controllers.spec_of(self.controller)
 
-        return {"reference": self.reference.describe(), "gains": asdict(self.gains),
+    @property
+    def controller_name(self) -> str:
+        return self.controller.controller
+
+    @property
+    def gains(self) -> ControllerParams:
+        """The controller's parameters (the name from when only PID existed)."""
+        return self.controller
+
+    def space(self) -> SearchSpace:
+        """The search space of this run's controller (the optimiser's vectors ``x``)."""
+        return self.controller.space()
+
+    def with_controller(self, params: ControllerParams) -> RunConfig:
+        return replace(self, controller=params)
+
+    with_gains = with_controller
+
+    def with_vector(self, x) -> RunConfig:
+        """This run with the controller's parameters from the optimiser's vector ``x``
+        (``x[i]`` is the i-th field of the controller's parameter dataclass)."""
+        return replace(self, controller=type(self.controller).from_vector(x))
+
+    def with_values(self, **values) -> RunConfig:
+        """This run with parameters changed by their schema names (``frequency``,
+        ``wire.convection``, ``kp``; ``controller`` switches plug-in)."""
+        merged = self.values()
+        if "controller" in values and values["controller"] != self.controller_name:
+            merged = {k: v for k, v in merged.items()
+                      if k not in self.controller.names()}
+        return RunConfig.from_values({**merged, **values})
+
+    def values(self) -> dict:
+        """Flat parameter values by schema name (what the ROS parameters hold)."""
+        data = {s.name: s.default for s in reference_specs()}
+        data.update(reference=self.reference.kind, **dump(self.reference))
+        data.update(dump(self.scheme))
+        data.update(dump(self.limits))
+        data.update(dump(self.wire, "wire."))
+        data.update(dump(self.surface, "surface."))
+        data["controller"] = self.controller_name
+        data.update(dump(self.controller))
+        return data
+
+    @staticmethod
+    def from_values(values: dict) -> RunConfig:
+        """Inverse of ``values()``: missing parameters take their defaults; unknown names and
+        bad values raise ParameterError."""
+        name = CONTROLLER.check(values.get("controller", CONTROLLER.default))
+        known = {s.name for s in run_specs(name)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ParameterError(unknown[0], values[unknown[0]],
+                                 f"is not a parameter of a {name} run")
+        params = controllers.get(name).params
+        return RunConfig(reference_from_values(values), build(params, values),
+                         build(Scheme, values), build(Wire, values, "wire."),
+                         build(FodSurface, values, "surface."), build(CurrentLimits, values))
+
+    def describe(self) -> dict:
+        """A JSON-able description (stored in bags and journals as the run's configuration);
+        ``from_dict`` reads it back."""
+        return {"reference": self.reference.describe(),
+                "controller": {"name": self.controller_name, **self.controller.as_dict()},
                 "scheme": self.scheme.describe(), "wire": asdict(self.wire),
                 "surface": asdict(self.surface), "limits": asdict(self.limits)}
 
-    def with_gains(self, gains: Gains) -> RunConfig:
-        from dataclasses import replace
+    @staticmethod
+    def from_dict(data: dict) -> RunConfig:
+        """Inverse of ``describe()`` (a record without ``controller`` but with ``gains`` is a
+        PID run recorded before the plug-ins)."""
+        if not isinstance(data, dict) or "reference" not in data:
+            raise ParameterError("run configuration", data, "must be a describe() record")
+        controller = dict(data.get("controller") or {"name": "pid", **(data.get("gains") or {})})
+        params = controllers.get(controller.pop("name", "pid")).params
+        scheme = dict(data.get("scheme") or {})
+        return RunConfig(reference_from_dict(data["reference"]), params(**controller),
+                         Scheme(**scheme), Wire(**(data.get("wire") or {})),
+                         FodSurface(**(data.get("surface") or {})),
+                         CurrentLimits(**(data.get("limits") or {})))
 
-        return replace(self, gains=gains)
+
+def run_specs(controller: str = "pid") -> tuple[Spec, ...]:
+    """Every run parameter of a run of ``controller``, in the order the nodes declare them:
+    reference, scheme, limits, wire, surface, controller and its parameters."""
+    return (*reference_specs(), *specs(Scheme), *specs(CurrentLimits), *specs(Wire, "wire."),
+            *specs(FodSurface, "surface."), CONTROLLER, *controllers.get(controller).params.specs())
 
 
 TRAJECTORY_FIELDS = ("t_ns", "reference", "contraction", "temperature", "current")
@@ -119,7 +218,8 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
     """Run the closed loop over the whole reference; stream samples to ``sink`` in time order."""
     start = time.perf_counter()
     plant = Plant(config.wire, config.surface)
-    pid = Pid(config.gains, config.limits)
+    controller = Controller(config.controller, config.limits, config.wire, config.surface)
+    step = controller.spec.step
     costs = CostAccumulator(config.reference)
     kept: list[Trajectory] = []
     steps = 0
@@ -142,10 +242,11 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
         done = 0
         while done < m:
             pre = plant.preisach
-            done += kernel.run_steps(t_ns[done:], r[done:], rk4[done:], pid.packed_gains,
-                                     pid.packed_limits, plant.packed, pre.packed, plant.state,
-                                     pid.state, pre.stairs, pre.meta, y[done:],
-                                     temperature[done:], current[done:])
+            done += kernel.run_steps(step, controller.packed, controller.state,
+                                     controller.packed_limits, t_ns[done:], r[done:],
+                                     rk4[done:], plant.packed, pre.packed, plant.state,
+                                     pre.stairs, pre.meta, y[done:], temperature[done:],
+                                     current[done:])
             if done < m:
                 pre.grow()
         if pending is not None:  # its final sample is this chunk's first
@@ -154,7 +255,8 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
         steps += m
     # the controller also answers the last sample, so every signal has N+1 samples
     last_t = int(pending.t_ns[-1])
-    pending.current[-1] = pid.step(float(pending.reference[-1]), plant.contraction, last_t)
+    pending.current[-1] = controller.step(float(pending.reference[-1]), plant.contraction,
+                                          last_t)
     emit(pending)
     return RunResult(costs=costs.result(), steps=steps, sim_time_s=last_t * 1e-9,
                      wall_time_s=time.perf_counter() - start,
@@ -168,28 +270,36 @@ def run_cost(config: RunConfig, cost: str, normalized: bool = False) -> float:
 
 @dataclass(frozen=True)
 class RunCost:
-    """gains -> cost of a run of ``config`` with those gains: the in-process objective of the
-    optimiser (a picklable callable, so that worker processes can evaluate it)."""
+    """x -> cost of a run of ``config`` with the controller's parameters from the vector ``x``:
+    the in-process objective of the optimiser (a picklable callable, so that worker processes
+    can evaluate it). A parameter dataclass is accepted in place of ``x``."""
 
     config: RunConfig
     cost: str
     normalized: bool = False
 
-    def __call__(self, gains: Gains) -> float:
-        return run_cost(self.config.with_gains(gains), self.cost, self.normalized)
+    def run_config(self, x) -> RunConfig:
+        if isinstance(x, ControllerParams):
+            return self.config.with_controller(x)
+        return self.config.with_vector(x)
 
-    def costs(self, gains: Gains) -> Costs:
-        return simulate(self.config.with_gains(gains)).costs
+    def __call__(self, x) -> float:
+        return run_cost(self.run_config(x), self.cost, self.normalized)
+
+    def costs(self, x) -> Costs:
+        return simulate(self.run_config(x)).costs
 
 
 def warm_up() -> None:
-    """Compile every kernel into numba's cache (or load it): a short run, the plant's and the
-    controller's single steps as the nodes take them, and a Preisach input.
-    ``scripts/setup.sh`` calls this so that the first node or command on a fresh machine does
-    not spend seconds compiling."""
-    simulate(RunConfig(SquareWave(0.5, 1), Gains(1.0, 0.5, 0.1)))
+    """Compile every kernel into numba's cache (or load it): a short run of every registered
+    controller, the plant's and the controllers' single steps as the nodes take them, and a
+    Preisach input. ``scripts/setup.sh`` calls this so that the first node or command on a
+    fresh machine does not spend seconds compiling."""
+    for name in controllers.names():
+        params = controllers.default_params(name)
+        simulate(RunConfig(SquareWave(0.5, 1), params))
+        Controller(params).step(1.0, 0.5, 0)
     plant = Plant()
     for rk4 in (False, True):
         plant.step(0.5, 1e-3, rk4)
-    Pid(Gains(1.0, 0.5, 0.1)).step(1.0, plant.contraction, 0)
     plant.preisach.update(60.0)

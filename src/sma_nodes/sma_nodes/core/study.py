@@ -1,11 +1,14 @@
 """The thesis's study on this model: re-optimise every row of Tables 6.1-6.3, cross-evaluate
 every optimal controller at every frequency of its cost (Figures 6.1, 6.15, 6.22), compute each
-controller's bandwidth (Definition 4.1.1) and the cost landscape around an optimum (Fig. 6.3).
+controller's bandwidth (Definition 4.1.1) and the cost landscape around an optimum (Fig. 6.3) -
+for PID, and side by side for any registered controllers (``controllers=("pid",
+"sliding-mode", "inverse-pid")``), as the thesis's future work asks (section 7.2).
 
-Every row's searches start from the thesis's own gains plus seeded random points; Nelder-Mead
-never ends worse than its best starting vertex, so each row's optimum is at most the thesis's
-gains evaluated on this model (the bar), and the report also says where it beats the printed
-value.
+Every PID row's searches start from the thesis's own gains plus seeded random points;
+Nelder-Mead never ends worse than its best starting vertex, so each PID row's optimum is at
+most the thesis's gains evaluated on this model (the bar), and the report also says where it
+beats the printed value. Other controllers start from their default parameters plus seeded
+random points of their search space.
 """
 
 from __future__ import annotations
@@ -15,9 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sma_nodes.core import controllers as registry
+from sma_nodes.core.controllers import ControllerParams
+from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.optimise import MAX_EVALUATIONS, StartResult, nelder_mead, starting_points
 from sma_nodes.core.parallel import RunPool
-from sma_nodes.core.params import Gains
+from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.schedule import Scheme
 from sma_nodes.core.simulate import RunConfig, RunCost, simulate
@@ -37,23 +43,34 @@ class Row:
     def thesis_printed(self) -> float:
         return float(self.thesis_printed_text)
 
-    def config(self, cycles: int, scheme: Scheme, gains: Gains | None = None) -> RunConfig:
+    def config(self, cycles: int, scheme: Scheme, params: ControllerParams | None = None,
+               wire: Wire | None = None, surface: FodSurface | None = None) -> RunConfig:
         reference = (Step(50.0) if self.frequency == "step"
                      else SquareWave(float(self.frequency), cycles))
-        return RunConfig(reference, gains or self.thesis_gains, scheme)
+        return RunConfig(reference, params or self.thesis_gains, scheme, wire or Wire(),
+                         surface or FodSurface())
 
 
 @dataclass
 class RowResult:
     row: Row
-    gains: Gains
+    params: ControllerParams  # the optimum of this row's controller
     normalized: float
-    thesis_on_model: float
+    thesis_on_model: float  # the thesis's PID gains on this model
     evaluations: int
     starts: list[StartResult] = field(default_factory=list)
 
     @property
+    def controller(self) -> str:
+        return self.params.controller
+
+    @property
+    def gains(self) -> ControllerParams:
+        return self.params
+
+    @property
     def meets_bar(self) -> bool:
+        """At most the thesis's PID gains on this model (guaranteed for PID only)."""
         return self.normalized <= self.thesis_on_model
 
     @property
@@ -63,14 +80,35 @@ class RowResult:
 
 @dataclass
 class StudyResult:
-    rows: list[RowResult]
+    rows: list[RowResult]  # every controller's rows, in the order of ``controllers``
     frequencies: dict[str, list[float]]
-    cross: dict[str, np.ndarray]  # cost -> e_n[controller row, frequency]
-    bandwidth: dict[str, list[float | None]]
+    cross: dict[str, dict[str, np.ndarray]]  # controller -> cost -> e_n[row, frequency]
+    bandwidth: dict[str, dict[str, list[float | None]]]  # controller -> cost -> per row
     e_star: dict[str, float]
     landscape: dict
     wall_time_s: float
     runs: int
+    controllers: tuple[str, ...] = ("pid",)
+
+    def rows_of(self, controller: str, cost: str | None = None) -> list[RowResult]:
+        return [r for r in self.rows if r.controller == controller
+                and (cost is None or r.row.cost == cost)]
+
+    def comparison(self, cost: str) -> dict[str, dict]:
+        """Per controller: e_n of its optimum at each frequency of ``cost`` (each frequency
+        optimised for itself) and the bandwidth of the system through optimisation, i.e.
+        Definition 4.1.1 on those optima (the highest frequency whose optimum has
+        e_n < e*), and the best bandwidth of one fixed optimum (from the cross-evaluation)."""
+        result = {}
+        for name in self.controllers:
+            rows = {r.row.frequency: r for r in self.rows_of(name, cost)}
+            errors = [rows[f].normalized for f in self.frequencies[cost]]
+            fixed = [w for w in self.bandwidth[name][cost] if w is not None]
+            result[name] = {"e_n": errors,
+                            "bandwidth": bandwidth(self.frequencies[cost], errors,
+                                                   self.e_star[cost]),
+                            "fixed_bandwidth": max(fixed) if fixed else None}
+        return result
 
 
 def table_rows() -> list[Row]:
@@ -85,11 +123,14 @@ class _Task:
     cycles: int
     scheme: Scheme
     max_evaluations: int
+    wire: Wire
+    surface: FodSurface
 
-    def __call__(self, item: tuple[Row, tuple]) -> StartResult:
-        row, start = item
-        return nelder_mead(RunCost(row.config(self.cycles, self.scheme), row.cost), start,
-                           self.max_evaluations)
+    def __call__(self, item: tuple[Row, ControllerParams, np.ndarray]) -> StartResult:
+        row, params, start = item
+        cost = RunCost(row.config(self.cycles, self.scheme, params, self.wire, self.surface),
+                       row.cost)
+        return nelder_mead(cost, params.space(), start, self.max_evaluations)
 
 
 @dataclass(frozen=True)
@@ -98,11 +139,14 @@ class _Evaluate:
 
     cycles: int
     scheme: Scheme
+    wire: Wire
+    surface: FodSurface
 
-    def __call__(self, item: tuple[str, Gains, float | str]) -> float:
-        cost, gains, frequency = item
-        row = Row(cost, frequency, gains, "nan")
-        return simulate(row.config(self.cycles, self.scheme)).costs.value(cost, True)
+    def __call__(self, item: tuple[str, ControllerParams, float | str]) -> float:
+        cost, params, frequency = item
+        row = Row(cost, frequency, Gains(), "nan")
+        return simulate(row.config(self.cycles, self.scheme, params, self.wire,
+                                   self.surface)).costs.value(cost, True)
 
 
 def bandwidth(frequencies: list[float], errors: np.ndarray, e_star: float) -> float | None:
@@ -115,50 +159,66 @@ def run_study(starts: int = 8, seed: int = 1, cycles: int = 5, scheme: Scheme | 
               max_evaluations: int = MAX_EVALUATIONS, workers: int | None = None,
               e_star: dict[str, float] | None = None, landscape_points: int = 25,
               costs: tuple[str, ...] = ("j1", "j2", "j3"),
-              progress=None) -> StudyResult:
+              controllers: tuple[str, ...] = ("pid",), wire: Wire | None = None,
+              surface: FodSurface | None = None, progress=None) -> StudyResult:
+    """The study for every controller in ``controllers`` (registry names)."""
     began = time.perf_counter()
     scheme = scheme or Scheme()
+    wire, surface = wire or Wire(), surface or FodSurface()
     e_star = {**E_STAR, **(e_star or {})}
+    specs = [registry.get(name) for name in controllers]
     rows = [r for r in table_rows() if r.cost in costs]
     tasks = []
-    for index, row in enumerate(rows):
-        given = [(row.thesis_gains.kp, row.thesis_gains.ki, row.thesis_gains.kd)]
-        for start in starting_points(starts, seed + index, given):
-            tasks.append((row, start))
+    for spec in specs:
+        space = spec.space()
+        for index, row in enumerate(rows):
+            first = row.thesis_gains if spec.name == "pid" else spec.params()
+            for start in starting_points(space, starts, seed + index, [first.vector()]):
+                tasks.append((row, first, start))
     with RunPool(workers) as pool:
-        found: dict[Row, list[StartResult]] = {row: [] for row in rows}
-        for (row, _), result in zip(tasks, pool.map(_Task(cycles, scheme, max_evaluations),
-                                                      tasks)):
-            found[row].append(result)
+        found: dict[tuple[str, Row], list[StartResult]] = {
+            (spec.name, row): [] for spec in specs for row in rows}
+        task = _Task(cycles, scheme, max_evaluations, wire, surface)
+        for (row, params, _), result in zip(tasks, pool.map(task, tasks)):
+            found[(params.controller, row)].append(result)
             if progress:
                 progress(row, result)
-        evaluate = _Evaluate(cycles, scheme)
-        on_model = list(pool.map(evaluate, [(r.cost, r.thesis_gains, r.frequency)
-                                            for r in rows]))
+        evaluate = _Evaluate(cycles, scheme, wire, surface)
+        on_model = dict(zip(rows, pool.map(evaluate, [(r.cost, r.thesis_gains, r.frequency)
+                                                      for r in rows])))
         results = []
-        for row, thesis_value in zip(rows, on_model):
-            best = min(found[row], key=lambda s: s.cost)
-            results.append(RowResult(row, best.gains, evaluate((row.cost, best.gains,
+        for spec in specs:
+            for row in rows:
+                searches = found[(spec.name, row)]
+                best = min(searches, key=lambda s: s.cost)
+                params = spec.params.from_vector(best.x)
+                results.append(RowResult(row, params, evaluate((row.cost, params,
                                                                 row.frequency)),
-                                     thesis_value, sum(s.evaluations for s in found[row]),
-                                     found[row]))
+                                         on_model[row], sum(s.evaluations for s in searches),
+                                         searches))
         frequencies = {cost: [float(r.frequency) for r in rows
                               if r.cost == cost and r.frequency != "step"] for cost in costs}
-        cross, widths = {}, {}
-        for cost in costs:
-            controllers = [r for r in results if r.row.cost == cost]
-            items = [(cost, c.gains, f) for c in controllers for f in frequencies[cost]]
-            matrix = np.array(list(pool.map(evaluate, items))).reshape(
-                len(controllers), len(frequencies[cost]))
-            cross[cost] = matrix
-            widths[cost] = [bandwidth(frequencies[cost], line, e_star[cost]) for line in matrix]
-        landscape = cost_landscape(next(r for r in results if r.row.cost == costs[0]
+        cross: dict[str, dict[str, np.ndarray]] = {}
+        widths: dict[str, dict[str, list]] = {}
+        for spec in specs:
+            cross[spec.name], widths[spec.name] = {}, {}
+            for cost in costs:
+                optima = [r for r in results if r.controller == spec.name and r.row.cost == cost]
+                items = [(cost, c.params, f) for c in optima for f in frequencies[cost]]
+                matrix = np.array(list(pool.map(evaluate, items))).reshape(
+                    len(optima), len(frequencies[cost]))
+                cross[spec.name][cost] = matrix
+                widths[spec.name][cost] = [bandwidth(frequencies[cost], line, e_star[cost])
+                                           for line in matrix]
+        first = specs[0].name
+        landscape = cost_landscape(next(r for r in results if r.controller == first
+                                        and r.row.cost == costs[0]
                                         and r.row.frequency == max(frequencies[costs[0]])),
-                                   cycles, scheme, pool, landscape_points)
-    runs = (sum(r.evaluations for r in results) + 2 * len(results)
-            + sum(m.size for m in cross.values()) + landscape_points ** 2)
+                                   cycles, scheme, pool, landscape_points, wire, surface)
+    runs = (sum(r.evaluations for r in results) + len(results) + len(rows)
+            + sum(m.size for c in cross.values() for m in c.values()) + landscape_points ** 2)
     return StudyResult(results, frequencies, cross, widths, e_star, landscape,
-                       time.perf_counter() - began, runs)
+                       time.perf_counter() - began, runs, tuple(controllers))
 
 
 @dataclass(frozen=True)
@@ -166,19 +226,36 @@ class _Landscape:
     row: Row
     cycles: int
     scheme: Scheme
+    wire: Wire
+    surface: FodSurface
 
-    def __call__(self, gains: Gains) -> float:
-        return simulate(self.row.config(self.cycles, self.scheme, gains)).costs.value(
-            self.row.cost, True)
+    def __call__(self, params: ControllerParams) -> float:
+        return simulate(self.row.config(self.cycles, self.scheme, params, self.wire,
+                                        self.surface)).costs.value(self.row.cost, True)
 
 
 def cost_landscape(result: RowResult, cycles: int, scheme: Scheme, pool: RunPool,
-                   points: int) -> dict:
-    """e_n over a Kp x Ki grid through the optimum, at its Kd (as Fig. 6.3 at fixed Kd)."""
-    g = result.gains
-    kp = np.linspace(0.0, max(2.0, 3.0 * g.kp), points)
-    ki = np.linspace(0.0, max(1.0, 3.0 * g.ki), points)
-    grid = [Gains(p, i, g.kd) for i in ki for p in kp]
-    values = np.array(list(pool.map(_Landscape(result.row, cycles, scheme), grid)))
-    return {"row": result.row, "kp": kp, "ki": ki, "kd": g.kd,
-            "values": values.reshape(points, points), "optimum": g}
+                   points: int, wire: Wire | None = None,
+                   surface: FodSurface | None = None) -> dict:
+    """e_n over a grid of the controller's first two parameters through the optimum, the
+    others at the optimum (for PID: Kp x Ki at its Kd, as Fig. 6.3 at fixed Kd)."""
+    optimum = result.params
+    names = optimum.names()
+    x = optimum.vector()
+    space = optimum.space()
+    axes = []
+    for i in (0, 1):
+        d = space.dimensions[i]
+        axes.append(np.linspace(d.low, min(d.high, max(2.0 if i == 0 else 1.0, 3.0 * x[i])),
+                                points))
+    grid = []
+    for b in axes[1]:
+        for a in axes[0]:
+            y = x.copy()
+            y[0], y[1] = a, b
+            grid.append(type(optimum).from_vector(y))
+    values = np.array(list(pool.map(_Landscape(result.row, cycles, scheme, wire or Wire(),
+                                               surface or FodSurface()), grid)))
+    return {"row": result.row, "names": names[:2], "x": axes[0], "y": axes[1],
+            "fixed": {n: float(v) for n, v in zip(names[2:], x[2:])},
+            "values": values.reshape(points, points), "optimum": optimum}

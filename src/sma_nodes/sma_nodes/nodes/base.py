@@ -22,7 +22,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
@@ -30,6 +29,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from std_msgs.msg import Float64, String
 
 from sma_nodes import topics
+from sma_nodes.core.schema import Spec
 from sma_nodes.errors import ParameterError, SmaError
 
 
@@ -65,20 +65,25 @@ def clock_ns_of(raw: bytes) -> int:
         return clock.sec * 1_000_000_000 + clock.nanosec
 
 
-def describe(description: str, low: float | None = None, high: float | None = None,
-             integer: bool = False, read_only: bool = False,
-             choices: Sequence[str] | None = None) -> ParameterDescriptor:
-    """A ParameterDescriptor with a description and, where given, a range."""
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if choices:
-        descriptor.additional_constraints = f"one of: {', '.join(choices)}"
-    if low is not None or high is not None:
-        if integer:
-            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
-                                                     step=1)]
-        else:
+def descriptor_of(spec: Spec, read_only: bool | None = None) -> ParameterDescriptor:
+    """The ParameterDescriptor of a run parameter: description with unit, range, choices,
+    read-only. Real-valued parameters are dynamically typed so that ``-p timeout:=60`` means 60.0
+    (the node's own check converts it); their range still shows, and applies, as a
+    FloatingPointRange."""
+    description = spec.description + (f", {spec.unit}" if spec.unit else "")
+    descriptor = ParameterDescriptor(
+        description=description, read_only=spec.read_only if read_only is None else read_only)
+    if spec.choices:
+        descriptor.additional_constraints = f"one of: {', '.join(spec.choices)}"
+    if spec.kind is float:
+        descriptor.dynamic_typing = True
+    if spec.low is not None and spec.high is not None:
+        if spec.kind is int:
+            descriptor.integer_range = [IntegerRange(from_value=int(spec.low),
+                                                     to_value=int(spec.high), step=1)]
+        elif spec.kind is float:
             descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(low), to_value=float(high), step=0.0)]
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
     return descriptor
 
 
@@ -87,8 +92,10 @@ class RigNode(Node):
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
-        self._choices: dict[str, Sequence[str]] = {}
-        self._warned: set[str] = set()
+        self.rig_specs: dict[str, Spec | None] = {}  # declared parameters, in order
+        self.rejection: ParameterError | None = None
+        self.probing = False
+        self.warned: set[str] = set()
         self.state = "idle"
         self.detail = ""
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
@@ -101,49 +108,77 @@ class RigNode(Node):
     def declare(self, name: str, default: Any, description: str, low: float | None = None,
                 high: float | None = None, choices: Sequence[str] | None = None,
                 read_only: bool = False) -> Any:
-        integer = isinstance(default, int) and not isinstance(default, bool)
-        if choices:
-            self._choices[name] = tuple(choices)
-        override = self._parameter_overrides.get(name)
-        if (isinstance(default, float) and override is not None
-                and override.type_ == Parameter.Type.INTEGER):
-            # ``-p timeout:=60`` means 60.0 to anyone but the YAML parser
-            self._parameter_overrides[name] = Parameter(name, value=float(override.value))
+        """Declare a node parameter that is not a run parameter (the node's own settings)."""
+        kind = type(default)
+        if kind not in (int, float, str):  # lists: declared as they are
+            self.rig_specs[name] = None
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=read_only))
+            return self.param(name)
+        return self.declare_spec(Spec(name, kind, default, low, high, False, "", description,
+                                      tuple(choices) if choices else None, read_only))
+
+    def declare_spec(self, spec: Spec, default: Any = None,
+                     read_only: bool | None = None) -> Any:
+        """Declare a parameter of the run schema with its descriptor; an override the schema
+        refuses raises ParameterError ``name = value: must be ...`` (public rclpy API only)."""
+        name = spec.name
+        default = spec.default if default is None else default
+        descriptor = descriptor_of(spec, read_only)
+        self.rig_specs[name] = spec
+        self.rejection = None
         try:
-            self.declare_parameter(name, default, describe(description, low, high, integer,
-                                                           read_only, choices))
-        except (InvalidParameterTypeException, InvalidParameterValueException) as error:
-            value = self._parameter_overrides[name].value
-            if isinstance(error, InvalidParameterTypeException):
-                reason = f"must be of type {type(default).__name__}"
-            elif low is not None and not low <= value <= high:
-                reason = f"must be in [{low:g}, {high:g}]"
-            else:  # refused by _check_parameters, whose reason already names the value
-                reason = str(error).split("Reason: ")[-1].removesuffix(f": {name}")
-                reason = reason.removeprefix(f"{name} = {value!r}: ")
-            raise ParameterError(name, value, reason) from None
-        return self.get_parameter(name).value
+            self.declare_parameter(name, default, descriptor)
+        except (InvalidParameterTypeException, InvalidParameterValueException):
+            if self.rejection is not None:  # our check's reason, which names the value
+                raise self.rejection from None
+            # refused by the descriptor before our check: read the override as it was given
+            value = self._probe(name, default)
+            checked = spec.check(value)  # out of range / wrong type: raises, naming the value
+            self.declare_parameter(name, checked, descriptor, ignore_override=True)
+        return self.param(name)
+
+    def _probe(self, name: str, default: Any) -> Any:
+        """The override of ``name`` as given on the command line or in a params file: declared
+        untyped and without range, read, undeclared again."""
+        self.probing = True
+        try:
+            self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+            value = self.get_parameter(name).value
+            self.undeclare_parameter(name)
+        finally:
+            self.probing = False
+        return value
 
     def param(self, name: str) -> Any:
-        return self.get_parameter(name).value
+        value = self.get_parameter(name).value
+        spec = self.rig_specs.get(name)
+        return spec.check(value) if spec is not None and value is not None else value
 
     def _check_parameters(self, parameters: list) -> SetParametersResult:
-        """Choices, then the node's cross-parameter check on the would-be values."""
-        values = {p.name: p.value for p in parameters}
-        for name, value in values.items():
-            if name in self._choices and value not in self._choices[name]:
-                return SetParametersResult(successful=False, reason=(
-                    f"{name} = {value!r}: must be one of {list(self._choices[name])}"))
+        """The schema's check of each value, then the node's cross-parameter check on the
+        would-be values."""
+        if self.probing:
+            return SetParametersResult(successful=True)
+        values = {}
         try:
+            for p in parameters:
+                spec = self.rig_specs.get(p.name)
+                values[p.name] = spec.check(p.value) if spec is not None else p.value
             self.validate({**self.current_values(), **values})
         except KeyError:  # still declaring: the node validates once everything is declared
             pass
+        except ParameterError as error:
+            self.rejection = error
+            return SetParametersResult(successful=False, reason=str(error))
         except (SmaError, ValueError) as error:
+            self.rejection = ParameterError(parameters[0].name, parameters[0].value, str(error))
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
     def current_values(self) -> dict:
-        return {name: param.value for name, param in self._parameters.items()}
+        """The values of the parameters this node declared (checked and converted)."""
+        return {name: self.param(name) for name in self.rig_specs if self.has_parameter(name)}
 
     def validate(self, values: dict) -> None:
         """Raise ParameterError if this combination of parameter values is invalid."""
@@ -151,8 +186,8 @@ class RigNode(Node):
     # -- status and logging
 
     def warn_once(self, kind: str, message: str) -> None:
-        if kind not in self._warned:
-            self._warned.add(kind)
+        if kind not in self.warned:
+            self.warned.add(kind)
             self.get_logger().warning(f"{message} (reported once)")
 
     def set_state(self, state: str, detail: str = "", **extra: Any) -> None:

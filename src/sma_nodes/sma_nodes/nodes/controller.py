@@ -1,6 +1,9 @@
-"""``controller``: the PID controller. Subscribes ``reference`` and ``contraction``; publishes
-``current``. Gains ``kp``, ``ki``, ``kd`` and the current limits are parameters that can change
-while it runs (they take effect at the next sample).
+"""``controller``: any registered controller plug-in (``controller`` parameter, e.g. ``pid``,
+``sliding-mode``, ``inverse-pid``; ``sma-rig controllers`` lists them). Subscribes ``reference``
+and ``contraction``; publishes ``current``. The plug-in's parameters (declared from its
+schema, e.g. ``kp``, ``ki``, ``kd`` for ``pid``) and the current limits can change while it runs
+(they take effect at the next sample); a controller that uses the model (``inverse-pid``) also
+declares ``wire_file``, ``wire.*`` and ``surface.*``.
 
 Lockstep: the k-th ``/clock``, ``reference`` and ``contraction`` messages make sample k (all
 three topics are reliable and in order), so every sample gets exactly one answer.
@@ -19,7 +22,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from sma_nodes import topics
-from sma_nodes.core import Pid
+from sma_nodes.core import Controller
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
@@ -28,13 +31,16 @@ class ControllerNode(RigNode):
     def __init__(self) -> None:
         super().__init__("controller")
         config.declare_mode(self)
-        config.declare_gains(self)
+        self.spec = config.declare_controller(self)
         config.declare_limits(self)
         self.declare("dt", 1e-3, "realtime mode: controller period, s", 1e-5, 10.0)
         self.validate(self.current_values())
         self.mode = self.param("mode")
         values = self.current_values()
-        self.pid = Pid(config.gains_from(values), config.limits_from(values))
+        model = ((config.wire_from(values), config.surface_from(values))
+                 if self.spec.uses_model else (None, None))
+        self.controller = Controller(config.controller_from(values),
+                                     config.limits_from(values), *model)
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.current_pub = self.create_publisher(Float64, topics.CURRENT, DATA_QOS)
         self.references: deque[float] = deque()
@@ -50,26 +56,29 @@ class ControllerNode(RigNode):
             self.create_timer(self.param("dt"), self.realtime_step)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.samples = 0
-        self.get_logger().info(f"controller ready ({self.mode}), gains {self.pid.gains}")
+        self.get_logger().info(f"controller ready ({self.mode}): {self.controller.params}")
 
     def validate(self, values: dict) -> None:
-        config.gains_from(values)
+        config.controller_from(values)
         config.limits_from(values)
+        if self.spec.uses_model:
+            config.wire_from(values)
+            config.surface_from(values)
 
     def apply_parameters(self, _parameters: list[Parameter]) -> None:
         values = self.current_values()
-        self.pid.gains = config.gains_from(values)
-        self.pid.limits = config.limits_from(values)
+        self.controller.params = config.controller_from(values)
+        self.controller.limits = config.limits_from(values)
 
     def on_reset(self, _request, response):
-        self.pid.reset()
+        self.controller.reset()
         self.references.clear()
         self.contractions.clear()
         self.clock.clear()
         self.samples = 0
         self.set_state("idle", "reset")
         response.success = True
-        response.message = f"controller reset, gains {self.pid.gains}"
+        response.message = f"controller reset: {self.controller.params}"
         return response
 
     def on_reference(self, raw: bytes) -> None:
@@ -93,7 +102,8 @@ class ControllerNode(RigNode):
 
     def answer(self) -> None:
         """Lockstep: one current per complete (clock, reference, contraction) sample; a sample
-        with a non-finite value gets 0 A (safe: no heating) and leaves the PID state alone."""
+        with a non-finite value gets 0 A (safe: no heating) and leaves the controller's state
+        alone."""
         if self.mode != "lockstep":
             return
         while self.clock and self.references and self.contractions:
@@ -101,7 +111,7 @@ class ControllerNode(RigNode):
             reference, contraction = self.references.popleft(), self.contractions.popleft()
             current = 0.0
             if math.isfinite(reference) and math.isfinite(contraction):
-                current = self.pid.step(reference, contraction, t_ns)
+                current = self.controller.step(reference, contraction, t_ns)
             self.samples += 1
             self.current_pub.publish(topics.float64_payload(current))
 
@@ -113,8 +123,8 @@ class ControllerNode(RigNode):
         self.contractions.clear()
         self.references.append(reference)
         self.contractions.append(contraction)
-        # a steady clock: the PID's sample intervals must not jump with the system time
-        current = self.pid.step(reference, contraction, time.monotonic_ns())
+        # a steady clock: the sample intervals must not jump with the system time
+        current = self.controller.step(reference, contraction, time.monotonic_ns())
         self.current_pub.publish(topics.float64_payload(current))
 
 

@@ -1,8 +1,9 @@
-"""``optimiser``: finds the PID gains that minimise J1, J2 or J3 for a reference, by
-Nelder-Mead (thesis coefficients) from several starts, and publishes its progress.
+"""``optimiser``: finds the parameters of a controller plug-in (``controller``, default ``pid``)
+that minimise J1, J2 or J3 for a reference, by Nelder-Mead (thesis coefficients) from several
+starts, and publishes its progress.
 
 Backends: ``graph`` drives the rig's plant/controller/reference nodes running under
-``rig_namespace`` (each evaluation: gains set on the controller's parameters, run reset and
+``rig_namespace`` (each evaluation: parameters set on the controller node, run reset and
 started through the services, recorded to a bag, cost read back from it); ``inproc`` runs the
 same evaluations in process. Publishes ``~/progress`` (JSON per evaluation) and ``~/result``
 (JSON, latched), then exits. With ``journal`` set, an interrupted optimisation resumes.
@@ -14,13 +15,15 @@ import json
 
 from std_msgs.msg import String
 
-from sma_nodes.core import Gains, RunConfig
+from sma_nodes.core import RunConfig
+from sma_nodes.core import controllers as registry
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.optimise import MAX_EVALUATIONS, METHODS
-from sma_nodes.errors import SmaError
+from sma_nodes.core.simulate import CONTROLLER
+from sma_nodes.errors import ParameterError
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import STATUS_QOS, Interrupted, RigNode, run_task
-from sma_nodes.optimiser import BACKENDS, OptimiseSettings, run_optimisation
+from sma_nodes.optimiser import BACKENDS, OptimiseSettings, best_params, run_optimisation
 
 
 class OptimiserNode(RigNode):
@@ -28,14 +31,17 @@ class OptimiserNode(RigNode):
         super().__init__("optimiser")
         config.declare_reference(self)
         config.declare_scheme(self)
+        config.declare_limits(self)
+        config.declare_model(self)
+        self.declare_spec(CONTROLLER)
         self.declare("cost", "j1", "cost to minimise", choices=COSTS)
         self.declare("backend", "graph", "graph (runs through the rig's nodes) or inproc",
                      choices=BACKENDS)
         self.declare("rig_namespace", "/", "graph backend: namespace of the running rig")
         self.declare("starts", 8, "number of starting points", 1, 10_000)
         self.declare("seed", 1, "seed of the random starting points", 0, 2**31 - 1)
-        self.declare("start", [0.0], "given starting points, flattened kp,ki,kd,kp,ki,kd,...; "
-                     "[0.0] for none")
+        self.declare("start", [0.0], "given starting points, flattened (for pid: "
+                     "kp,ki,kd,kp,ki,kd,...); [0.0] for none")
         self.declare("method", "nelder-mead", "search method", choices=METHODS)
         self.declare("max_evaluations", MAX_EVALUATIONS, "evaluations per start", 1, 1_000_000)
         self.declare("journal", "", "journal file to record and resume from ('' for none)")
@@ -46,18 +52,24 @@ class OptimiserNode(RigNode):
         self.result_pub = self.create_publisher(String, "~/result", STATUS_QOS)
 
     def validate(self, values: dict) -> None:
-        config.reference_from(values)
-        config.scheme_from(values)
-        flat = list(values["start"])
-        if flat != [0.0] and len(flat) % 3:
-            raise SmaError(f"start = {flat}: needs kp,ki,kd triples")
+        self.run_config(values)
         self.settings(values)
 
+    def run_config(self, values: dict) -> RunConfig:
+        params = registry.get(values["controller"]).params()
+        return RunConfig(config.reference_from(values), params, config.scheme_from(values),
+                         config.wire_from(values), config.surface_from(values),
+                         config.limits_from(values))
+
     def settings(self, values: dict) -> OptimiseSettings:
+        space = registry.get(values["controller"]).space()
         flat = list(values["start"])
-        given = [] if flat == [0.0] else [tuple(flat[k:k + 3]) for k in range(0, len(flat), 3)]
-        for point in given:
-            Gains(*point)
+        n = space.size
+        if flat != [0.0] and len(flat) % n:
+            raise ParameterError("start", flat, f"needs groups of {n} values "
+                                 f"({','.join(space.names)})")
+        given = [] if flat == [0.0] else [space.check(flat[k:k + n])
+                                          for k in range(0, len(flat), n)]
         return OptimiseSettings(
             cost=values["cost"], starts=values["starts"], seed=values["seed"], given=given,
             method=values["method"], max_evaluations=values["max_evaluations"],
@@ -67,8 +79,7 @@ class OptimiserNode(RigNode):
 
     def optimise(self, stop) -> dict:
         values = self.current_values()
-        run_config = RunConfig(config.reference_from(values), Gains(0.0, 0.0, 0.0),
-                               config.scheme_from(values))
+        run_config = self.run_config(values)
 
         def on_update(progress: dict) -> None:
             if stop.done():
@@ -79,8 +90,9 @@ class OptimiserNode(RigNode):
         result = run_optimisation(run_config, self.settings(values),
                                   report=lambda text: self.get_logger().info(text.strip()),
                                   on_update=on_update)
-        summary = {"kp": result.gains.kp, "ki": result.gains.ki, "kd": result.gains.kd,
-                   "cost": result.cost, "evaluations": result.evaluations,
+        best = best_params(run_config, result.x)
+        summary = {"controller": best.controller, **best.as_dict(), "cost": result.cost,
+                   "evaluations": result.evaluations,
                    "reused_from_journal": result.reused, "wall_time_s": result.wall_time_s,
                    "backend": values["backend"]}
         self.result_pub.publish(String(data=json.dumps(summary)))

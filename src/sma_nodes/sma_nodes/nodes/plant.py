@@ -1,6 +1,8 @@
 """``plant``: the simulated SMA wire. Subscribes ``current`` (A); publishes ``contraction`` (mm)
-and ``temperature`` (°C). In lockstep mode it is the time master: it publishes ``/clock`` and
-steps only when the controller's current for the present step has arrived."""
+and ``temperature`` (°C). The model is ``wire.*`` and ``surface.*`` (the run schema's), with
+defaults from ``wire_file`` when given (a fitted wire from ``sma-rig identify``). In lockstep
+mode it is the time master: it publishes ``/clock`` and steps only when the controller's current
+for the present step has arrived."""
 
 from __future__ import annotations
 
@@ -26,12 +28,12 @@ class PlantNode(RigNode):
         config.declare_reference(self)
         config.declare_scheme(self)
         config.declare_limits(self)
-        config.declare_wire(self)
+        config.declare_model(self)
         self.declare("timeout", 10.0, "lockstep: seconds to wait for the controller's current "
                      "before the run fails", *config.PEER_TIMEOUT_S)
         self.validate(self.current_values())
         self.mode = self.param("mode")
-        self.plant = Plant(config.wire_from(self.current_values()))
+        self.plant = self.new_plant(self.current_values())
         self.limits = config.limits_from(self.current_values())
         self.add_post_set_parameters_callback(
             lambda _p: setattr(self, "limits", config.limits_from(self.current_values())))
@@ -53,6 +55,12 @@ class PlantNode(RigNode):
         config.scheme_from(values)
         config.limits_from(values)
         config.wire_from(values)
+        config.surface_from(values)
+
+    @staticmethod
+    def new_plant(values: dict) -> Plant:
+        """The wire at ambient, full martensite, with the model the parameters give."""
+        return Plant(config.wire_from(values), config.surface_from(values))
 
     # -- input checks
 
@@ -74,7 +82,7 @@ class PlantNode(RigNode):
 
     def on_reset(self, _request, response):
         self.stop_run("idle", "reset")
-        self.plant = Plant(config.wire_from(self.current_values()))
+        self.plant = self.new_plant(self.current_values())
         self.current = 0.0
         response.success, response.message = True, "plant reset to ambient, full martensite"
         return response
@@ -90,7 +98,7 @@ class PlantNode(RigNode):
             response.success, response.message = False, "a run is already going"
             return response
         values = self.current_values()
-        self.plant = Plant(config.wire_from(values))
+        self.plant = self.new_plant(values)
         self.reference = config.reference_from(values)
         self.scheme = config.scheme_from(values)
         self.run_id += 1

@@ -1,0 +1,164 @@
+"""What the commands do, below the CLI (which only parses and prints): one run (in process or
+through the graph) with its CSV and bag sinks, a bag's evaluation, an optimisation with its
+summary next to the thesis's row, and the main job (optimise, verify through the graph with a
+bag, evaluate the bag). Each returns plain data (JSON-able summaries, report lines)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from sma_nodes.core import RunConfig, Step, simulate
+from sma_nodes.core.controllers.pid import Gains
+from sma_nodes.core.thesis import thesis_row as _thesis_row
+from sma_nodes.optimiser import OptimiseSettings, best_params, run_optimisation
+
+
+class CsvSink:
+    """Streams a run's samples to a CSV file: t (s), r (mm), y (mm), T (°C), i (A)."""
+
+    def __init__(self, path: Path) -> None:
+        self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed by close()
+        self.file.write("t,r,y,T,i\n")
+
+    def __call__(self, part) -> None:
+        columns = np.column_stack([part.t, part.reference, part.contraction,
+                                   part.temperature, part.current])
+        np.savetxt(self.file, columns, delimiter=",", fmt="%.17g")
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def run_summary(config: RunConfig, result, backend: str) -> dict:
+    return {**result.summary(), "backend": backend, "scheme": config.scheme.name,
+            "reference": config.reference.describe(),
+            "controller": {"name": config.controller_name, **config.controller.as_dict()}}
+
+
+def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
+            csv: str | None = None, executor: str = "events", timeout: float = 10.0,
+            attach: str | None = None) -> dict:
+    """One run, streamed to a CSV file and/or recorded to a bag; its summary."""
+    sinks: list[Callable] = []
+    sink = CsvSink(Path(csv)) if csv else None
+    if sink:
+        sinks.append(sink)
+    try:
+        if backend == "graph":
+            from sma_nodes.rig import run_graph
+
+            result = run_graph(config, bag=bag, executor=executor, timeout=timeout,
+                               attach=attach)
+            if sink:
+                sink(result.trajectory)
+        else:
+            writer = None
+            if bag:
+                from sma_nodes.bag import BagWriter
+
+                writer = BagWriter(bag, config)
+                sinks.append(writer.write_chunk)
+            try:
+                result = simulate(config, sink=(lambda part: [s(part) for s in sinks])
+                                  if sinks else None)
+            finally:
+                if writer:
+                    writer.close()
+    finally:
+        if sink:
+            sink.close()
+    summary = run_summary(config, result, backend)
+    if bag:
+        summary["bag"] = str(bag)
+    return summary
+
+
+def evaluate_job(bag: str) -> dict:
+    from sma_nodes.bag import evaluate_bag
+
+    began = time.perf_counter()
+    evaluation = evaluate_bag(bag)
+    wall = time.perf_counter() - began
+    recorded = evaluation.config
+    return {**evaluation.costs.as_dict(), "samples": evaluation.samples,
+            "steps": evaluation.samples - 1, "sim_time_s": evaluation.sim_time_s,
+            "wall_time_s": wall, "bag": str(bag), "reference": recorded["reference"],
+            "controller": recorded.get("controller")
+            or ({"name": "pid", **recorded["gains"]} if recorded.get("gains") else None)}
+
+
+def thesis_row(cost: str, config: RunConfig) -> tuple | None:
+    """The thesis's PID row for this run's cost and reference, if any."""
+    return _thesis_row(cost, "step" if isinstance(config.reference, Step)
+                       else config.reference.frequency)
+
+
+def optimise_job(config: RunConfig, settings: OptimiseSettings,
+                 report: Callable[[str], None] = lambda text: None) -> tuple[dict, RunConfig]:
+    """Optimise ``config``'s controller; the summary (with the thesis's PID row where there
+    is one) and the optimal run's configuration."""
+    result = run_optimisation(config, settings, report)
+    best = config.with_controller(best_params(config, result.x))
+    final = simulate(best).costs
+    summary = {"controller": config.controller_name, **best.controller.as_dict(),
+               "cost": result.cost, "normalized": final.value(settings.cost, True),
+               "evaluations": result.evaluations, "wall_time_s": result.wall_time_s,
+               "reused_from_journal": result.reused, "cost_function": settings.cost,
+               "method": settings.method, "reference": config.reference.describe(),
+               "backend": settings.backend}
+    row = thesis_row(settings.cost, config)
+    if row:
+        summary["thesis"] = {"controller": "pid", "kp": row[0], "ki": row[1], "kd": row[2],
+                             "normalized": row[3],
+                             "normalized_on_this_model": simulate(config.with_controller(
+                                 Gains(*row[:3]))).costs.value(settings.cost, True)}
+    return summary, best
+
+
+def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, executor: str,
+             timeout: float, attach: str | None,
+             say: Callable[[str], None]) -> tuple[list[str], bool]:
+    """Optimise one frequency in process, verify the optimum through the ROS graph with the
+    run recorded to ``bag_dir``, evaluate that bag offline; report lines next to the thesis's
+    row, and whether the graph run equals the in-process run (to 1e-12)."""
+    from sma_nodes.bag import evaluate_bag
+    from sma_nodes.rig import run_graph
+
+    name = settings.cost
+    say(f"1. optimising {name.upper()} of {config.controller_name} for "
+        f"{config.reference.describe()} ({settings.starts} starts, seed {settings.seed}, "
+        "in process)")
+    summary, best = optimise_job(config, settings)
+    local = simulate(best)
+    bag = Path(bag_dir) / time.strftime(f"main_{name}_%Y%m%d_%H%M%S")
+    say(f"2. verifying through the ROS graph (3 node processes), recording {bag}")
+    graph = run_graph(best, bag=bag, executor=executor, timeout=timeout, attach=attach)
+    say(f"3. evaluating {bag} offline")
+    offline = evaluate_bag(bag)
+    names = best.controller.names()
+    lines = [f"{'':28s}" + "".join(f"{n:>10s}" for n in names) + f"{'e_n':>12s}"]
+    width = 10 * len(names)
+    lines.append(f"{'optimum, in process':28s}"
+                 + "".join(f"{v:10.4f}" for v in best.controller.vector())
+                 + f"{local.costs.value(name, True):12.6f}")
+    lines.append(f"{'optimum, through the graph':28s}{'':{width}s}"
+                 f"{graph.costs.value(name, True):12.6f}")
+    lines.append(f"{'optimum, from the bag':28s}{'':{width}s}"
+                 f"{offline.costs.value(name, True):12.6f}")
+    row = thesis_row(name, config)
+    if row:
+        lines.append(f"{'thesis PID row (printed)':28s}{row[0]:10.4f}{row[1]:10.4f}"
+                     f"{row[2]:10.4f}{row[3]:12.6f}")
+        lines.append(f"{'thesis PID gains, this model':28s}{'':30s}"
+                     f"{summary['thesis']['normalized_on_this_model']:12.6f}")
+    agree = abs(graph.costs.value(name) - local.costs.value(name)) <= 1e-12 * max(
+        1.0, abs(local.costs.value(name)))
+    lines.append(f"graph run {'equals' if agree else 'DIFFERS FROM'} the in-process run; "
+                 f"{graph.steps} steps through the graph at {graph.steps / graph.wall_time_s:.0f}"
+                 f" steps/s; optimisation {summary['evaluations']} runs in "
+                 f"{summary['wall_time_s']:.1f} s")
+    return lines, agree
