@@ -71,7 +71,7 @@ def test_rosbag2_conventions(tmp_path):
             assert "reliability: reliable" in channel.metadata["offered_qos_profiles"]
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         config = json.loads(metadata["sma_nodes.run"]["config"])
-        assert config["gains"] == {"kp": 5.3877, "ki": 4.577, "kd": 5.1752}
+        assert config["controller"] == {"name": "pid", "kp": 5.3877, "ki": 4.577, "kd": 5.1752}
         assert config["scheme"]["name"] == "v-fd" and "package_version" in metadata["sma_nodes.run"]
 
 

@@ -14,12 +14,16 @@ CORE = Path(__file__).resolve().parents[1] / "src" / "sma_nodes" / "sma_nodes" /
 
 TRAJECTORY = """
 import json, sys
-from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, simulate, kernel
+from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, controllers, simulate, kernel
 out = {}
 for scheme in ("v-fd", "v-rkfd"):
     config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346), Scheme(scheme))
     trj = simulate(config, keep_trajectory=True).trajectory
     out[scheme] = [trj.contraction.tolist(), trj.temperature.tolist(), trj.current.tolist()]
+for name in controllers.names():  # every controller through the one run loop
+    config = RunConfig(SquareWave(0.125, 1), controllers.default_params(name))
+    trj = simulate(config, keep_trajectory=True).trajectory
+    out[name] = [trj.contraction.tolist(), trj.temperature.tolist(), trj.current.tolist()]
 out["compiled"] = kernel.HAVE_NUMBA and hasattr(kernel.run_steps, "signatures")
 json.dump(out, sys.stdout)
 """
@@ -34,6 +38,7 @@ def test_compiled_and_interpreted_runs_agree():
     compiled = run_python(TRAJECTORY)
     interpreted = run_python(TRAJECTORY, NUMBA_DISABLE_JIT="1")
     assert compiled.pop("compiled") is True and interpreted.pop("compiled") is False
+    assert {"pid", "sliding-mode", "inverse-pid"} <= set(compiled)
     for scheme in compiled:
         for a, b in zip(compiled[scheme], interpreted[scheme]):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
@@ -64,17 +69,23 @@ def test_no_ros_import_anywhere_in_the_core():
 
 
 NODE_WORK = """
-import json
+import json, sys
 from numba.core.registry import CPUDispatcher
-from sma_nodes.core import Gains, Pid, Plant, RunConfig, Scheme, Step, kernel, simulate
+from sma_nodes.core import Controller, Gains, Pid, Plant, RunConfig, Scheme, Step, kernel, simulate
+from sma_nodes.core import controllers
 plant = Plant()
 for k in range(50):
     plant.step(0.8, 1e-3, k % 2 == 0)
 Pid(Gains(2.0, 0.1, 0.01)).step(3.0, plant.contraction, 5_000_000)
 plant.preisach.update(70.0)
 simulate(RunConfig(Step(0.5), Gains(4.5, 0.09, 0.001), Scheme("v-rkfd")))
+for name in controllers.names():
+    Controller(controllers.default_params(name)).step(3.0, plant.contraction, 5_000_000)
+    simulate(RunConfig(Step(0.5), controllers.default_params(name)))
+modules = [kernel] + [sys.modules[controllers.get(n).module] for n in controllers.names()]
 stats = {name: (sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()))
-         for name, f in vars(kernel).items() if isinstance(f, CPUDispatcher)}
+         for module in modules for name, f in vars(module).items()
+         if isinstance(f, CPUDispatcher)}
 print(json.dumps(stats))
 """
 
@@ -87,4 +98,5 @@ def test_after_warm_up_nodes_and_runs_compile_nothing(tmp_path):
     stats = json.loads(python(NODE_WORK, NUMBA_CACHE_DIR=str(tmp_path)).stdout)
     assert {name for name, (_hits, misses) in stats.items() if misses} == set()
     assert {name for name, (hits, _misses) in stats.items() if hits} >= {
-        "plant_step", "pid_step", "preisach_update", "preisach_reset", "run_steps"}
+        "plant_step", "pid_step", "sliding_mode_step", "inverse_pid_step", "preisach_update",
+        "preisach_reset", "run_steps"}

@@ -53,7 +53,7 @@ def test_gains_change_between_runs_without_restarting(domain):
         assert_same_run(second, CONFIG.with_gains(other))
         with pytest.raises(SmaError, match="kp"):
             # bypass the dataclass's own check: the controller must refuse by itself
-            rig.client.set_gains(SimpleNamespace(kp=-1.0, ki=0.0, kd=0.0))
+            rig.client.set_controller(SimpleNamespace(kp=-1.0, ki=0.0, kd=0.0))
         assert_same_run(rig.run(), CONFIG)  # a refused change leaves the gains as they were
 
 
@@ -81,10 +81,12 @@ def test_invalid_parameters_are_refused_with_a_reason(ros, start_node):
 
 
 @pytest.mark.parametrize(("name", "parameter", "message"), [
-    ("plant", "timeout:=abc", "timeout = 'abc': must be of type float"),
+    ("plant", "timeout:=abc", "timeout = 'abc': must be a real number"),
     ("plant", "dt:=0.0", "dt = 0.0: must be in [1e-05, 10]"),
     ("plant", "scheme:=euler", "scheme = 'euler': must be one of"),
-    ("controller", "kp:=-1.0", "kp = -1.0: must be in [0, 1e+06]"),
+    ("controller", "kp:=-1.0", "kp = -1.0: must be in [0, 1000]"),
+    ("controller", "controller:=fuzzy", "controller = 'fuzzy': must be one of"),
+    ("plant", "surface.x2:=0.0", "surface.x2 = 0.0: must be in (0, 10]"),
     ("controller", "current_max:=0.0", "CurrentLimits.high = 0.0"),
 ])
 def test_invalid_start_parameters_end_the_node_with_one_line(domain, name, parameter, message):

@@ -162,11 +162,13 @@ class _Client:
 
     def check_attached(self) -> None:
         """Nodes started elsewhere must be set up for this rig's run: their run parameters
-        (mode, reference, scheme, wire, limits; those they declare) are compared with the
-        config's, since a mismatch would record and score another run than the one asked."""
+        (mode, reference, scheme, wire, surface, limits, the controller plug-in; those they
+        declare) are compared with the config's, since a mismatch would record and score
+        another run than the one asked."""
         expected = node_parameters(self.rig.config)
         mismatches = []
-        for name in ("plant", "reference"):
+        expected["controller"] = {"controller": expected["controller"]["controller"]}
+        for name in ("plant", "reference", "controller"):
             wanted = {k: v for k, v in expected[name].items() if k != "use_sim_time"}
             client = AsyncParameterClient(self.node, f"{self.rig.namespace}/{name}")
             self.spin(client.services_are_ready, f"the {name} node's parameter services",

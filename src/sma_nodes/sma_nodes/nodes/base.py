@@ -66,17 +66,13 @@ def clock_ns_of(raw: bytes) -> int:
 
 
 def descriptor_of(spec: Spec, read_only: bool | None = None) -> ParameterDescriptor:
-    """The ParameterDescriptor of a run parameter: description with unit, range, choices,
-    read-only. Real-valued parameters are dynamically typed so that ``-p timeout:=60`` means 60.0
-    (the node's own check converts it); their range still shows, and applies, as a
-    FloatingPointRange."""
+    """The ParameterDescriptor of a run parameter: description with unit, range
+    (``FloatingPointRange``/``IntegerRange``), choices, read-only."""
     description = spec.description + (f", {spec.unit}" if spec.unit else "")
     descriptor = ParameterDescriptor(
         description=description, read_only=spec.read_only if read_only is None else read_only)
     if spec.choices:
         descriptor.additional_constraints = f"one of: {', '.join(spec.choices)}"
-    if spec.kind is float:
-        descriptor.dynamic_typing = True
     if spec.low is not None and spec.high is not None:
         if spec.kind is int:
             descriptor.integer_range = [IntegerRange(from_value=int(spec.low),
@@ -132,7 +128,8 @@ class RigNode(Node):
         except (InvalidParameterTypeException, InvalidParameterValueException):
             if self.rejection is not None:  # our check's reason, which names the value
                 raise self.rejection from None
-            # refused by the descriptor before our check: read the override as it was given
+            # refused by the descriptor (type or range) before our check: read the override as
+            # it was given; a whole number for a real parameter (``-p timeout:=60``) is taken
             value = self._probe(name, default)
             checked = spec.check(value)  # out of range / wrong type: raises, naming the value
             self.declare_parameter(name, checked, descriptor, ignore_override=True)

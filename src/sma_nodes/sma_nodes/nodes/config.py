@@ -22,6 +22,9 @@ MODE = Spec("mode", str, "lockstep", description="lockstep: the plant is the tim
 WIRE_FILE = Spec("wire_file", str, "", description="wire file (sma-rig identify, core.wirefile)"
                  " whose wire and surface are the defaults of wire.* and surface.*; '' for the "
                  "thesis's wire", read_only=True)
+PLUGINS = Spec("plugins", str, "", description="modules to import first, comma-separated: "
+               "controllers from outside the package register themselves on import",
+               read_only=True)
 REFERENCE = reference_specs()
 SCHEME = specs(Scheme)
 LIMITS = specs(CurrentLimits)
@@ -84,6 +87,8 @@ def limits_from(values: dict) -> CurrentLimits:
 def declare_controller(node) -> ControllerSpec:
     """``controller`` (the plug-in's name, fixed for the node's life), then that controller's
     parameters, and the model if the controller uses one."""
+    for module in filter(None, (m.strip() for m in node.declare_spec(PLUGINS).split(","))):
+        registry.load_plugin(module)
     spec = registry.get(node.declare_spec(CONTROLLER))
     declare_all(node, spec.params.specs())
     if spec.uses_model:
@@ -101,8 +106,11 @@ def node_parameters(config: RunConfig, mode: str = "lockstep") -> dict[str, dict
     scheme = dump(config.scheme)
     limits = dump(config.limits)
     model = {**dump(config.wire, "wire."), **dump(config.surface, "surface.")}
+    spec = registry.spec_of(config.controller)
     controller = {"controller": config.controller_name, **dump(config.controller)}
-    if registry.spec_of(config.controller).uses_model:
+    if not spec.module.startswith(registry.__name__ + "."):
+        controller["plugins"] = spec.module
+    if spec.uses_model:
         controller.update(model)
     sim = {"mode": mode, "use_sim_time": mode == "lockstep"}
     return {

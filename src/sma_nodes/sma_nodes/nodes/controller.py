@@ -23,6 +23,7 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.core import Controller
+from sma_nodes.core import controllers as registry
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
@@ -61,7 +62,7 @@ class ControllerNode(RigNode):
     def validate(self, values: dict) -> None:
         config.controller_from(values)
         config.limits_from(values)
-        if self.spec.uses_model:
+        if registry.get(values["controller"]).uses_model:
             config.wire_from(values)
             config.surface_from(values)
 
