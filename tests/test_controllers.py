@@ -39,7 +39,7 @@ def test_a_vector_maps_to_the_parameters_in_field_order():
     assert moved.controller == SlidingModeParams(lam=2.0, phi=3.0, k=0.5, k_eq=0.1)
     assert list(moved.controller.vector()) == [2.0, 3.0, 0.5, 0.1]
     assert RunConfig.from_dict(json.loads(json.dumps(moved.describe()))) == moved
-    with pytest.raises(Exception, match="phi = 0.0: must be in"):
+    with pytest.raises(Exception, match=r"phi = 0\.0: must be in"):
         config.with_vector([2.0, 0.0, 0.5, 0.1])
 
 
