@@ -11,6 +11,7 @@ NODES = {
     "recorder": "sma_nodes.nodes.recorder:main",
     "replay": "sma_nodes.nodes.replay:main",
     "optimiser": "sma_nodes.nodes.optimiser:main",
+    "exciter": "sma_nodes.nodes.exciter:main",
 }
 
 setup(

@@ -1,5 +1,6 @@
 """``sma-rig``: the command line of the rig (simulate, evaluate, rig, replay, optimise, study,
-bench, main). Bad arguments give a one-line error and exit status 2, never a traceback."""
+bench, main, identify, excite). Bad arguments give a one-line error and exit status 2, never a
+traceback."""
 
 from __future__ import annotations
 
@@ -349,6 +350,69 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return replay.main(["sma-rig-replay", *ros_args])
 
 
+# ---------------------------------------------------------------- identify, excite
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from sma_nodes.core.identify import Noise, parse_fit
+    from sma_nodes.core.wirefile import WireFile, load_wire
+    from sma_nodes.identification import run_identify
+
+    fit = parse_fit(args.fit)
+    base = load_wire(args.wire) if args.wire else WireFile()
+    progress = ((lambda text: None) if args.json else
+                (lambda text: print(text, file=sys.stderr, flush=True)))
+    done = run_identify(args.bags, fit, base=base, namespace=args.namespace,
+                        noise=Noise(args.noise_contraction, args.noise_temperature),
+                        out=args.out, report=args.report, starts=args.starts, seed=args.seed,
+                        max_evaluations=args.max_evaluations, max_step=args.max_step,
+                        progress=progress)
+    result = done.result
+    summary = {**result.summary(), "bags": [str(b) for b in args.bags],
+               "out": str(done.wire_path) if done.wire_path else None,
+               "report": [str(p) for p in done.report]}
+    if args.json:
+        print_json(summary)
+    if not result.converged:
+        print(f"sma-rig identify: {result.message}; nothing written", file=sys.stderr)
+        return 1
+    if not args.json:
+        lines = [f"{'parameter':14s}{'start':>12s}{'fitted':>14s}{'std. error':>12s}"]
+        for name in result.names:
+            lines.append(f"{name:14s}{result.start[name]:12.6g}{result.values[name]:14.7g}"
+                         f"{result.standard_errors[name]:12.3g}")
+        rms = result.residual_rms
+        lines.append(f"residual RMS {rms['contraction']:.4g} mm"
+                     + (f", {rms['temperature']:.4g} °C" if "temperature" in rms else "")
+                     + f" (reduced chi-square {result.reduced_chi_square:.3g}); "
+                     f"{result.evaluations} model runs in {result.wall_time_s:.1f} s"
+                     + (f"; wrote {done.wire_path}" if done.wire_path else ""))
+        print("\n".join(lines))
+    return 0
+
+
+def cmd_excite(args: argparse.Namespace) -> int:
+    from sma_nodes.core.excitation import Excitation
+    from sma_nodes.core.wirefile import load_wire
+    from sma_nodes.excite import run_excitation
+
+    excitation = Excitation(duration=args.duration, seed=args.seed, hold_min=args.hold_min,
+                            hold_max=args.hold_max, current_max=args.current_max)
+    wire_file = load_wire(args.wire) if args.wire else None
+    progress = ((lambda text: None) if args.json else
+                (lambda text: print(text, file=sys.stderr, flush=True)))
+    done = run_excitation(excitation, args.bag, dt=args.dt, wire_file=wire_file,
+                          executor=args.executor, timeout=args.timeout, progress=progress)
+    summary = done.summary()
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{summary['steps']} steps ({summary['sim_time_s']:.1f} s) through the graph in "
+              f"{summary['wall_time_s']:.1f} s, recorded to {summary['bag']}; the run "
+              f"{'equals' if summary['equals_in_process'] else 'DIFFERS FROM'} the in-process "
+              f"open loop (max difference {summary['max_difference_mm']:.3g} mm)")
+    return 0 if summary["equals_in_process"] else 1
+
+
 # ---------------------------------------------------------------- entry point
 
 def build_parser() -> argparse.ArgumentParser:
@@ -438,7 +502,62 @@ def build_parser() -> argparse.ArgumentParser:
     job.add_argument("--bag-dir", default="bags", help="where the verification bag goes")
     add_graph_arguments(job)
     job.set_defaults(handler=cmd_main, json=False, backend="inproc", journal=None)
+    add_identify_parsers(commands)
     return parser
+
+
+def add_identify_parsers(commands) -> None:
+    from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, Noise
+
+    ident = commands.add_parser(
+        "identify", help="fit the wire (FOD surface, convection, ...) to recorded bags; write "
+        "a wire file", description="Fit the wire model to bags of any writer that hold "
+        "'current' (A), 'contraction' (mm) and, if recorded, 'temperature' (°C); simulate the "
+        "model open loop on the recorded current and grid; write the fitted wire file.")
+    ident.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag folders (MCAP or "
+                       "SQLite3), each an experiment starting at ambient temperature")
+    ident.add_argument("--namespace", help="the rig's namespace in the bags (when a bag holds "
+                       "several 'current' topics)")
+    ident.add_argument("--fit", metavar="NAME,...", help="parameters to fit: a list "
+                       "(x2,x3,convection) or changes to the default (+heat_capacity,-x5); "
+                       f"default {','.join(DEFAULT_FIT)}; fittable: {', '.join(FITTABLE)}")
+    ident.add_argument("--wire", metavar="FILE", help="wire file with the held values and "
+                       "the first start (default: the thesis's Tables 5.1-5.3)")
+    ident.add_argument("--out", default="wire.yaml", metavar="FILE",
+                       help="the fitted wire file (refused if it exists; default wire.yaml)")
+    ident.add_argument("--report", metavar="DIR", help="write PNG plots here")
+    noise = Noise()
+    ident.add_argument("--noise-contraction", type=float, default=noise.contraction,
+                       metavar="MM", help="contraction sensor noise, mm (weighs residuals)")
+    ident.add_argument("--noise-temperature", type=float, default=noise.temperature,
+                       metavar="C", help="temperature sensor noise, °C")
+    ident.add_argument("--starts", type=int, default=8, help="at most this many starts (more "
+                       "than the first only when its fit is poor)")
+    ident.add_argument("--seed", type=int, default=1, help="seed of the random starts")
+    ident.add_argument("--max-evaluations", type=int, default=None,
+                       help="model runs per start (default: scipy's, 100 x parameters)")
+    ident.add_argument("--max-step", type=float, default=0.01, metavar="S",
+                       help="longest model step, s: longer sample intervals are sub-stepped")
+    ident.add_argument("--json", action="store_true")
+    ident.set_defaults(handler=cmd_identify)
+
+    ex = commands.add_parser(
+        "excite", help="an open-loop excitation run through the ROS graph, recorded (the "
+        "experiment that collects identification data)")
+    ex.add_argument("--duration", type=float, default=120.0, help="seconds")
+    ex.add_argument("--seed", type=int, default=1, help="seed of the random current levels")
+    ex.add_argument("--bag", required=True, metavar="PATH", help="bag folder (must not exist)")
+    ex.add_argument("--wire", metavar="FILE", help="the wire file the plant runs")
+    ex.add_argument("--dt", type=float, default=0.01, help="sample interval, s")
+    ex.add_argument("--hold-min", type=float, default=2.0, help="shortest hold of a level, s")
+    ex.add_argument("--hold-max", type=float, default=6.0, help="longest hold of a level, s")
+    ex.add_argument("--current-max", type=float, default=1.0, help="full current, A")
+    ex.add_argument("--executor", choices=("events", "single"), default="events",
+                    help="rclpy executor of the node processes")
+    ex.add_argument("--timeout", type=float, default=10.0,
+                    help="seconds to wait for a peer before giving up")
+    ex.add_argument("--json", action="store_true")
+    ex.set_defaults(handler=cmd_excite)
 
 
 def add_graph_arguments(parser: argparse.ArgumentParser) -> None:

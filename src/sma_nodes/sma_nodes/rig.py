@@ -47,10 +47,14 @@ class Rig:
 
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
-                 spawn: bool = True, startup_timeout: float = 60.0) -> None:
+                 spawn: bool = True, startup_timeout: float = 60.0,
+                 controller: tuple[str, dict] | None = None) -> None:
         """``executor`` is the rclpy executor the node processes spin (``events`` or
         ``single``). ``spawn=False`` attaches to plant/controller/reference nodes already
         running under ``namespace`` (started with ``ros2 run``) instead of starting them.
+        ``controller`` = (node module, its parameters) starts another node of
+        ``sma_nodes.nodes`` in the PID controller's place (renamed ``controller``; e.g. the
+        ``exciter`` of ``sma-rig excite``); the rig then sets no gains.
 
         ``timeout`` bounds every wait on a peer once the nodes are up; spawned processes get
         ``startup_timeout`` to come up first (imports and the kernel's first compilation take
@@ -73,6 +77,7 @@ class Rig:
         self.clock_topic = f"{self.namespace}/clock" if spawn else topics.CLOCK
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="sma_rig_logs_"))
         self.processes: dict[str, subprocess.Popen] = {}
+        self.controller = controller
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.
                    SignalHandlerOptions.NO)
@@ -80,17 +85,23 @@ class Rig:
         try:
             parameters = node_parameters(config)
             parameters["plant"]["timeout"] = self.timeout
+            if controller is not None:
+                parameters["controller"] = controller[1]
             for name in NODES if spawn else ():
-                self._spawn(name, {**parameters[name], "executor": executor})
+                module = controller[0] if controller is not None and name == "controller" \
+                    else name
+                self._spawn(name, {**parameters[name], "executor": executor}, module)
             self.client = _Client(self)
         except BaseException:
             self.close()
             raise
 
-    def _spawn(self, name: str, parameters: dict) -> None:
-        command = [sys.executable, "-m", f"sma_nodes.nodes.{name}", "--ros-args",
+    def _spawn(self, name: str, parameters: dict, module: str | None = None) -> None:
+        command = [sys.executable, "-m", f"sma_nodes.nodes.{module or name}", "--ros-args",
                    "-r", f"__ns:={self.namespace}", "-r", f"{topics.CLOCK}:={self.clock_topic}",
                    "--log-level", "warn"]
+        if module not in (None, name):
+            command += ["-r", f"__node:={name}"]  # plays the role of ``name`` in the rig
         for key, value in parameters.items():
             command += ["-p", f"{key}:={_ros_value(value)}"]
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - owned by the process
@@ -253,7 +264,8 @@ class _Client:
         try:
             if not self.checked:
                 self.check_attached()
-            self.set_gains(gains)
+            if self.rig.controller is None:
+                self.set_gains(gains)
             for name in ("controller", "reference", "plant"):
                 self.call(name, "reset")
             self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
