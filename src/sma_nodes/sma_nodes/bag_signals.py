@@ -75,8 +75,13 @@ def read_signals(path: str | Path, namespace: str | None = None,
             return {key: (np.array(times[key], dtype=np.int64),
                           _values(reader, raw[key], types[key], chosen[key]))
                     for key in chosen}
-    except AnyReaderError as error:
+    except BagError:
+        raise
+    except (AnyReaderError, OSError, ValueError, KeyError) as error:
         raise BagError(f"{path}: not a readable rosbag2 bag ({error})") from None
+    except Exception as error:  # rosbags' storage plugins raise their own error types
+        raise BagError(f"{path}: not a readable rosbag2 bag ({type(error).__name__}: "
+                       f"{error})") from None
 
 
 def _values(reader, payloads: list[bytes], msgtype: str, topic: str) -> np.ndarray:
@@ -99,10 +104,10 @@ def _values(reader, payloads: list[bytes], msgtype: str, topic: str) -> np.ndarr
     return values
 
 
-def read_record(path: str | Path, namespace: str | None = None):
+def read_record(path: str | Path, namespace: str | None = None, grid: str = "auto"):
     """The bag's signals on one grid, ready to identify from (``core.identify.Record``)."""
     from sma_nodes.core.identify import pair_streams
 
     streams = read_signals(path, namespace)
     return pair_streams(str(path), streams[topics.CURRENT], streams[topics.CONTRACTION],
-                        streams.get(topics.TEMPERATURE))
+                        streams.get(topics.TEMPERATURE), grid=grid)

@@ -365,7 +365,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
                         noise=Noise(args.noise_contraction, args.noise_temperature),
                         out=args.out, report=args.report, starts=args.starts, seed=args.seed,
                         max_evaluations=args.max_evaluations, max_step=args.max_step,
-                        progress=progress)
+                        grid=args.grid, progress=progress)
     result = done.result
     summary = {**result.summary(), "bags": [str(b) for b in args.bags],
                "out": str(done.wire_path) if done.wire_path else None,
@@ -507,7 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def add_identify_parsers(commands) -> None:
-    from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, Noise
+    from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, GRIDS, Noise
 
     ident = commands.add_parser(
         "identify", help="fit the wire (FOD surface, convection, ...) to recorded bags; write "
@@ -538,6 +538,10 @@ def add_identify_parsers(commands) -> None:
                        help="model runs per start (default: scipy's, 100 x parameters)")
     ident.add_argument("--max-step", type=float, default=0.01, metavar="S",
                        help="longest model step, s: longer sample intervals are sub-stepped")
+    ident.add_argument("--grid", choices=GRIDS, default="auto",
+                       help="the samples' times: the log stamps as they are, or the uniform "
+                       "grid fitted through them (receipt stamps); auto: uniform when the "
+                       "intervals scatter within 25 %% of their median")
     ident.add_argument("--json", action="store_true")
     ident.set_defaults(handler=cmd_identify)
 

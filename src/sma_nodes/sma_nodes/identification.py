@@ -16,20 +16,20 @@ from sma_nodes.core.wirefile import WireFile, save_wire
 from sma_nodes.errors import SmaError
 
 
-def _stem(index: int, record: Record) -> str:
-    name = Path(record.name.rstrip("/")).name or "bag"
+def _stem(index: int, bag: str) -> str:
+    name = Path(str(bag).rstrip("/")).name or "bag"
     return f"{index + 1:02d}_{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}"
 
 
-def report_files(records: list[Record]) -> list[Path]:
+def report_files(bags: Sequence[str | Path]) -> list[Path]:
     """The file names the report writes (relative to its folder)."""
-    return [Path(f"{_stem(k, r)}_{kind}.png") for k, r in enumerate(records)
+    return [Path(f"{_stem(k, b)}_{kind}.png") for k, b in enumerate(bags)
             for kind in ("time", "loops")]
 
 
-def check_report_folder(out: Path, records: list[Record]) -> None:
+def check_report_folder(out: Path, bags: Sequence[str | Path]) -> None:
     """Refuse a folder that already holds a file the report would write."""
-    taken = [str(out / f) for f in report_files(records) if (out / f).exists()]
+    taken = [str(out / f) for f in report_files(bags) if (out / f).exists()]
     if taken:
         raise SmaError(f"{taken[0]} exists: not overwritten (choose another --report folder)")
 
@@ -40,11 +40,11 @@ def write_identify_report(result: Identification, records: list[Record], out: Pa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    check_report_folder(out, records)
+    check_report_folder(out, [r.name for r in records])
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for k, (record, (y, temperature)) in enumerate(zip(records, result.predictions)):
-        stem = _stem(k, record)
+        stem = _stem(k, record.name)
         t = record.t_ns * 1e-9
         rows = 3 if record.temperature is not None else 2
         figure, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), sharex=True)
@@ -101,23 +101,23 @@ def run_identify(bags: Sequence[str | Path], fit: Sequence[str], base: WireFile 
                  namespace: str | None = None, noise: Noise | None = None,
                  out: str | Path | None = None, report: str | Path | None = None,
                  starts: int = 8, seed: int = 1, max_evaluations: int | None = None,
-                 max_step: float | None = 0.01,
+                 max_step: float | None = 0.01, grid: str = "auto",
                  progress: Callable[[str], None] = lambda _text: None) -> IdentifyRun:
     """Read ``bags``, fit ``fit``, and - only if the fit converged - write the wire file to
     ``out`` and the plots to ``report``. Existing files are refused before any work."""
     out = Path(out) if out is not None else None
     if out is not None and out.exists():
         raise SmaError(f"{out} exists: not overwritten (choose another --out)")
+    if report is not None:
+        check_report_folder(Path(report), bags)
     records = []
     for bag in bags:
-        record = read_record(bag, namespace)
+        record = read_record(bag, namespace, grid)
         measured = "temperature recorded" if record.temperature is not None else \
             "no temperature"
         progress(f"read {bag}: {len(record)} samples over {record.duration_s:.1f} s "
                  f"(current paired by {record.pairing}; {measured})")
         records.append(record)
-    if report is not None:
-        check_report_folder(Path(report), records)
     progress(f"fitting {', '.join(fit)} ({sum(len(r) for r in records)} samples, "
              f"up to {starts} start(s))")
     result = identify(records, fit, base=base, noise=noise, starts=starts, seed=seed,

@@ -6,9 +6,9 @@ The sequence is designed so that a fit of the FOD surface and the heat loss is w
 
 * every sixth segment is the full current (``current_max``, held ``hold_max``): the wire heats
   towards full austenite, which pins ``y_sat`` and the rising branch's upper end;
-* three segments later comes a cooling phase (0 A for 1.5 ``hold_max``, about three time
-  constants for the thesis's wire): back to (nearly) full martensite, which pins the falling
-  branch's lower end and the cooling rate, hence ``convection``;
+* three segments later comes a cooling phase (0 A for 2 ``hold_max``: 12 s by default, the
+  thesis wire's 98 % cooling time, section 6.1): back to (nearly) full martensite, which pins
+  the falling branch's lower end and the cooling rate, hence ``convection``;
 * the segments in between are random levels (uniform in heating power, i.e. in the steady
   temperature rise ``R i^2 / (h A)``, between 5 % and 90 % of the full power), held a random
   ``hold_min``..``hold_max`` seconds: partial transformations up and down, i.e. minor loops
@@ -31,7 +31,7 @@ from sma_nodes.errors import ParameterError
 
 FULL_EVERY = 6  # segment k is the full current when k % FULL_EVERY == 0 ...
 COOL_AT = 3  # ... and a cooling phase (0 A) when k % FULL_EVERY == COOL_AT
-COOL_FACTOR = 1.5  # a cooling phase lasts COOL_FACTOR * hold_max
+COOL_FACTOR = 2.0  # a cooling phase lasts COOL_FACTOR * hold_max
 POWER_RANGE = (0.05, 0.90)  # random levels: this fraction of the full heating power
 
 

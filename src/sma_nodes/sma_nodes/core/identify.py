@@ -144,7 +144,8 @@ class Record:
     current: np.ndarray
     contraction: np.ndarray
     temperature: np.ndarray | None = None
-    pairing: str = "index"  # how the current was matched to the samples: index or time
+    pairing: str = "index"  # how the current was matched to the samples (index or time), and
+    # whether the sample times were regularised
 
     def __len__(self) -> int:
         return len(self.t_ns)
@@ -157,8 +158,22 @@ class Record:
 Stream = tuple[np.ndarray, np.ndarray]  # (log times in ns, values)
 
 
+GRIDS = ("auto", "stamps", "uniform")
+JITTER = 0.25  # intervals within this fraction of their median: a uniform grid, jittered
+
+
+def _jittered_uniform(t_ns: np.ndarray) -> bool:
+    """Receipt stamps of samples taken on a uniform grid: intervals that scatter (not all
+    equal) within ``JITTER`` of their median."""
+    intervals = np.diff(t_ns)
+    if len(intervals) < 2 or (intervals == intervals[0]).all():
+        return False
+    median = float(np.median(intervals))
+    return bool((np.abs(intervals - median) <= JITTER * median).all())
+
+
 def pair_streams(name: str, current: Stream, contraction: Stream,
-                 temperature: Stream | None = None) -> Record:
+                 temperature: Stream | None = None, grid: str = "auto") -> Record:
     """Put recorded streams on one grid: the contraction's samples.
 
     The k-th current answers (in lockstep) or follows (receipt-stamped recordings) the k-th
@@ -167,7 +182,16 @@ def pair_streams(name: str, current: Stream, contraction: Stream,
     different rates) the current is held in time: each sample takes the last current logged at
     or before it (0 A before the first). A temperature stream with the sample count is paired
     by index too, else interpolated in time (NaN outside its span).
+
+    ``grid``: the model steps between the samples' times. ``stamps`` takes the log times as
+    they are (a lockstep bag's sim times are exact, on any grid); ``uniform`` replaces them by
+    the straight line fitted through them (receipt stamps scatter by the transport's latency,
+    while the samples were taken on a regular grid: stepping the model over the scattered
+    intervals would bias the fit); ``auto`` (default) is ``uniform`` when the intervals
+    scatter within 25 % of their median, else ``stamps``.
     """
+    if grid not in GRIDS:
+        raise ParameterError("grid", grid, f"must be one of {list(GRIDS)}")
     t_y, y = (np.asarray(a) for a in contraction)
     t_i, i = (np.asarray(a) for a in current)
     for label, values in (("contraction", y), ("current", i)):
@@ -192,6 +216,14 @@ def pair_streams(name: str, current: Stream, contraction: Stream,
         index = np.searchsorted(t_i.astype(np.int64), t_y, side="right") - 1
         held = np.where(index >= 0, i[np.clip(index, 0, len(i) - 1)], 0.0)
     t_y, y = t_y[:n], y[:n].astype(float)
+    if grid == "auto":
+        grid = "uniform" if _jittered_uniform(t_y) else "stamps"
+    stamps = t_y
+    if grid == "uniform" and n > 1:
+        k = np.arange(n)
+        slope, offset = np.polyfit(k, (t_y - t_y[0]).astype(float), 1)
+        t_y = t_y[0] + np.rint(offset + slope * k).astype(np.int64)
+        pairing += ", times regularised"
     if n < MIN_SAMPLES:
         raise DataError(f"{name}: {n} contraction samples: too few to identify from (at least "
                         f"{MIN_SAMPLES})")
@@ -205,7 +237,7 @@ def pair_streams(name: str, current: Stream, contraction: Stream,
             measured = temp[:n].copy()
         else:
             order = np.argsort(t_t, kind="stable")
-            measured = np.interp(t_y, t_t[order], temp[order], left=np.nan, right=np.nan)
+            measured = np.interp(stamps, t_t[order], temp[order], left=np.nan, right=np.nan)
         measured[~np.isfinite(measured)] = np.nan
     return Record(name, t_y - t_y[0], held, y, measured, pairing)
 
