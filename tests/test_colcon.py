@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-EXECUTABLES = ("plant", "controller", "reference", "recorder", "replay", "optimiser", "sma-rig")
+EXECUTABLES = ("plant", "controller", "reference", "recorder", "replay", "optimiser", "exciter",
+               "sma-rig")
 
 
 @pytest.fixture(scope="module")
