@@ -348,3 +348,14 @@ def test_data_errors_name_the_record():
     t = np.arange(100, dtype=np.int64) * DT_NS
     with pytest.raises(DataError, match="sample 50 is not later"):
         pair_streams("r", (t, np.ones(100)), (np.where(t == 50 * DT_NS, 0, t), np.zeros(100)))
+
+
+def test_a_parameter_at_its_bound_is_said(monkeypatch):
+    from sma_nodes.core import identify as module
+
+    monkeypatch.setitem(module.FITTABLE, "convection", ("wire", 1.0, 80.0))  # truth: 88.5
+    t_ns, current, y, temperature = excitation_run(seed=1, duration=30.0)
+    record = pair_streams("r", (t_ns, current), (t_ns, y), (t_ns, temperature))
+    result = identify([record], ("convection",), starts=1)
+    assert result.at_bounds == ["convection"] and "bounds" in result.message
+    assert result.values["convection"] == pytest.approx(80.0)

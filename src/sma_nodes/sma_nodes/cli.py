@@ -386,6 +386,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
                      + f" (reduced chi-square {result.reduced_chi_square:.3g}); "
                      f"{result.evaluations} model runs in {result.wall_time_s:.1f} s"
                      + (f"; wrote {done.wire_path}" if done.wire_path else ""))
+        if result.at_bounds:
+            lines.append(f"note: {result.message}")
         print("\n".join(lines))
     return 0
 

@@ -365,6 +365,7 @@ class Identification:
     starts_tried: int
     wall_time_s: float
     wire_file: WireFile
+    at_bounds: list[str] = field(default_factory=list)
     predictions: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
 
     def summary(self) -> dict:
@@ -374,7 +375,7 @@ class Identification:
                 "residual_rms": self.residual_rms,
                 "reduced_chi_square": self.reduced_chi_square, "samples": self.samples,
                 "evaluations": self.evaluations, "starts": self.starts_tried,
-                "wall_time_s": self.wall_time_s}
+                "at_bounds": self.at_bounds, "wall_time_s": self.wall_time_s}
 
 
 def _rms(values: np.ndarray) -> float:
@@ -398,6 +399,8 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
         raise DataError("no recorded data to identify from")
     if int(starts) != starts or starts < 1:
         raise ParameterError("starts", starts, "must be a whole number >= 1")
+    if max_step is not None and not (math.isfinite(max_step) and 1e-6 <= max_step <= 10.0):
+        raise ParameterError("max_step", max_step, "must be in [1e-06, 10] s")
     problem = Problem(records, names, base, noise, max_step)
     n = len(names)
     if problem.size <= n:
@@ -459,6 +462,10 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
     else:
         covariance = (vt.T / singular**2) @ vt * chi2
         errors = np.sqrt(np.diag(covariance)) * scale
+    at_bounds = [name for name, active in zip(names, best.active_mask) if active]
+    if converged and at_bounds:
+        message = (f"{', '.join(at_bounds)} ended at the fit's bounds: their standard errors "
+                   "do not describe the fit there")
     values = dict(zip(names, (float(v) for v in x)))
     standard_errors = dict(zip(names, (float(e) for e in errors)))
     wire_file = WireFile(wire, surface, {
@@ -476,4 +483,5 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
         standard_errors=standard_errors, residual_rms=residual_rms,
         reduced_chi_square=float(chi2), samples=int(problem.size),
         evaluations=problem.evaluations, starts_tried=tried,
-        wall_time_s=time.perf_counter() - began, wire_file=wire_file, predictions=predictions)
+        wall_time_s=time.perf_counter() - began, wire_file=wire_file, predictions=predictions,
+        at_bounds=at_bounds)
