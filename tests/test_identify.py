@@ -61,16 +61,21 @@ def noisy(y, temperature, seed):
             temperature + rng.normal(0.0, NOISE.temperature, len(temperature)))
 
 
-def write_rosbags_bag(path, streams: dict, storage: str = "mcap") -> None:
-    """A rosbag2 bag written by ``rosbags``: ``{topic: (log times ns, values)}``, Float64."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
+def write_rosbags_bag(path, streams: dict, storage: str = "mcap",
+                     compressed: bool = False) -> None:
+    """A rosbag2 bag written by ``rosbags``: ``{topic: (log times ns, values)}``, Float64;
+    ``compressed``: every message zstd-compressed (rosbag2's message compression mode)."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     float64 = store.types["std_msgs/msg/Float64"]
     plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
     messages = []
-    with Writer(path, version=9, storage_plugin=plugin) as writer:
+    writer = Writer(path, version=9, storage_plugin=plugin)
+    if compressed:
+        writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    with writer:
         for topic, (times, values) in streams.items():
             connection = writer.add_connection(topic, "std_msgs/msg/Float64", typestore=store)
             messages += [(int(t), connection, float(v)) for t, v in zip(times, values)]
@@ -187,7 +192,8 @@ def test_identify_recovers_the_wire_from_a_receipt_stamped_rosbags_mcap_bag(
 
 def test_identify_recovers_the_wire_from_closed_loop_pid_runs_in_sqlite3(tmp_path):
     """PID runs (simulated in process on the true wire, v-fd grid) written by rosbags to
-    SQLite3 storage, grid-stamped, the rig's topic names; no temperature in the second."""
+    SQLite3 storage, grid-stamped, the rig's topic names; no temperature in the second, whose
+    messages are zstd-compressed."""
     bags = []
     for k, (frequency, amplitude, gains, temperature) in enumerate([
             (0.125, 8.0, (5.3877, 4.577, 5.1752), True),
@@ -200,7 +206,7 @@ def test_identify_recovers_the_wire_from_closed_loop_pid_runs_in_sqlite3(tmp_pat
         if temperature:
             streams["/temperature"] = (run.t_ns, measured_t)
         bags.append(tmp_path / f"pid_{k}")
-        write_rosbags_bag(bags[-1], streams, storage="sqlite3")
+        write_rosbags_bag(bags[-1], streams, storage="sqlite3", compressed=k == 1)
     out = tmp_path / "fitted.yaml"
     summary = json.loads(sma_rig("identify", *map(str, bags), "--out", str(out),
                                  "--json").stdout)
