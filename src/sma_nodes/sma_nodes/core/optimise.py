@@ -1,13 +1,29 @@
-"""Controller-parameter optimisation (chapter 4.4, section 5.2): Nelder-Mead with fminsearch's
-coefficients (reflection 1, expansion 2, contraction 1/2, shrink 1/2 - scipy's defaults) and
-its initial simplex (5 % of each non-zero entry, 0.00025 for a zero one), bounded to the
-search space, from several starting points; the best result is kept. ``evaluate`` is any
-function x -> cost over the vectors of a ``SearchSpace`` (one entry per controller parameter),
-so the same search runs for any controller, in process or through the ROS graph."""
+"""Optimisers over a ``SearchSpace`` (chapter 4.4, section 5.2, and the thesis's closing remark,
+section 7.2: the cost is non-convex, so explore global methods). One interface for every
+method: ``evaluate`` maps a vector ``x`` (one value per dimension of the space) to a cost, and
+is the only way a search touches a run, so the same search runs in process, through the ROS
+graph, journaled or with progress.
+
+* ``nelder-mead``: the thesis's local search, with fminsearch's coefficients (reflection 1,
+  expansion 2, contraction 1/2, shrink 1/2 - scipy's defaults), its initial simplex (5 % of each
+  non-zero value, 0.00025 for a zero one) and tolerances, bounded to the space, from every start;
+  the best result is kept. Equal to the bit to the multi-start search the thesis study used.
+* ``differential-evolution`` (scipy), ``cma`` (CMA-ES, the ``cma`` package, with restarts of a
+  doubled population while budget remains) and ``tpe`` (Optuna's tree-structured Parzen
+  estimator): global searches in the space's unit cube (``log0``: decades of each gain, with an
+  exact zero), seeded by the given starts, then polished by the same bounded Nelder-Mead from the
+  best point found. ``max_evaluations`` is then the budget of the whole search (global phase and
+  polish); each method's default budget is ``BUDGETS[method]``.
+
+Every method is reproducible: the same ``seed``, starts and costs give the same points in the
+same order, so a journal of the costs replays an interrupted search exactly.
+"""
 
 from __future__ import annotations
 
+import math
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -18,19 +34,31 @@ from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError
 
-METHODS = ("nelder-mead", "differential-evolution")
+METHODS = ("nelder-mead", "differential-evolution", "cma", "tpe")
+GLOBAL_METHODS = METHODS[1:]
 # fminsearch's defaults: TolX = TolFun = 1e-4, MaxFunEvals = MaxIter = 200 * n
 TOLERANCE = 1e-4
-MAX_EVALUATIONS = 600
+MAX_EVALUATIONS = 600  # nelder-mead: per start
+# the global methods: runs of the whole search, polish included (see the README's comparison)
+BUDGETS = {"nelder-mead": MAX_EVALUATIONS, "differential-evolution": 1500, "cma": 1500,
+           "tpe": 600}
+POLISH_SHARE = 0.4  # this share of a global method's budget goes to the polish
+POLISHED = 3        # basins polished: the best point's and the best of two other regions
+BASIN_APART = 0.2   # unit-cube distance between the points of different basins
+DE_POPULATION = 10   # scipy's popsize: members per dimension
+TPE_STARTUP = 20     # random trials before TPE models the cost
 
 
 @dataclass
 class StartResult:
+    """One search: a Nelder-Mead start, or a global method's global phase or polish."""
+
     start: np.ndarray
     x: np.ndarray
     cost: float
     evaluations: int
     converged: bool
+    phase: str = "start"  # "start" (nelder-mead), "global" or "polish"
 
 
 @dataclass
@@ -41,22 +69,50 @@ class OptimiseResult:
     wall_time_s: float
     starts: list[StartResult] = field(default_factory=list)
     reused: int = 0  # evaluations answered from a journal
+    method: str = "nelder-mead"
+
+
+def check_method(method: str) -> str:
+    if method not in METHODS:
+        raise ParameterError("method", method, f"must be one of {list(METHODS)}")
+    return method
+
+
+def check_budget(max_evaluations: int | None, what: str = "max_evaluations") -> int | None:
+    if max_evaluations is not None and (isinstance(max_evaluations, bool)
+                                        or int(max_evaluations) != max_evaluations
+                                        or max_evaluations < 1):
+        raise ParameterError(what, max_evaluations, "must be a whole number >= 1")
+    return None if max_evaluations is None else int(max_evaluations)
+
+
+def default_budget(method: str) -> int:
+    return BUDGETS[check_method(method)]
 
 
 def starting_points(space: SearchSpace, starts: int, seed: int | None,
                     given: Sequence[Sequence[float]] = ()) -> list[np.ndarray]:
-    """The given starts (checked against the space), then seeded random ones up to ``starts``
-    in all (``SearchSpace.random_starts``: for PID exactly the points drawn before)."""
+    """The given starts (checked against the space), then seeded random ones
+    (``space.random_starts``) up to ``starts`` in all."""
     points = [space.check(p) for p in given]
     rng = np.random.default_rng(seed)
-    points += space.random_starts(max(0, starts - len(points)), rng)
-    return points
+    return points + space.random_starts(max(0, starts - len(points)), rng)
+
+
+def initial_points(space: SearchSpace, method: str, starts: int, seed: int | None,
+                   given: Sequence[Sequence[float]] = ()) -> list[np.ndarray]:
+    """The starts a method is given: for Nelder-Mead the given ones and seeded random ones up to
+    ``starts``; a global method draws its own points in the unit cube (seeded by ``seed``) and
+    is given only the user's points, which it evaluates first."""
+    if check_method(method) == "nelder-mead":
+        return starting_points(space, starts, seed, given)
+    return [space.check(p) for p in given]
 
 
 def nelder_mead(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
                 start: Sequence[float], max_evaluations: int = MAX_EVALUATIONS,
                 tolerance: float = TOLERANCE) -> StartResult:
-    """One Nelder-Mead search from ``start``, bounded to the space."""
+    """One bounded Nelder-Mead search from ``start`` (fminsearch's simplex and coefficients)."""
     count = [0]
 
     def objective(x: np.ndarray) -> float:
@@ -64,12 +120,42 @@ def nelder_mead(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
         return evaluate(space.clip(x))
 
     start = np.asarray(start, dtype=float)
-    result = optimize.minimize(objective, start, method="Nelder-Mead",
-                               bounds=list(zip(space.low, space.high)),
+    bounds = list(zip(space.low, space.high))
+    result = optimize.minimize(objective, start, method="Nelder-Mead", bounds=bounds,
                                options={"xatol": tolerance, "fatol": tolerance,
                                         "maxfev": max_evaluations, "maxiter": max_evaluations})
     return StartResult(start, space.clip(result.x), float(result.fun), count[0],
                        bool(result.success))
+
+
+def polish(evaluate: Callable[[np.ndarray], float], space: SearchSpace, x: np.ndarray,
+           cost: float, max_evaluations: int) -> StartResult:
+    """Nelder-Mead from ``x``, restarted from its own result (a fresh simplex) while that
+    improves the cost by more than the tolerance and runs remain: one simplex collapses in the
+    narrow valleys of these costs before it reaches the bottom."""
+    start, spent, converged = np.asarray(x, dtype=float), 0, False
+    known = {tuple(space.clip(x)): cost}  # each simplex starts at a point already run
+    runs = [0]
+
+    def once(point: np.ndarray) -> float:
+        key = tuple(point)
+        if key in known:
+            return known.pop(key)
+        runs[0] += 1
+        return evaluate(point)
+
+    while spent < max_evaluations:
+        step = nelder_mead(once, space, x, max_evaluations - spent + 1)
+        step.evaluations, runs[0] = runs[0], 0
+        spent += step.evaluations
+        improved = step.cost < cost - TOLERANCE * abs(cost)
+        if step.cost < cost:
+            x, cost = step.x, step.cost
+        known = {tuple(space.clip(x)): cost}
+        converged = step.converged
+        if not improved:
+            break
+    return StartResult(start, x, cost, spent, converged, "polish")
 
 
 @dataclass(frozen=True)
@@ -80,46 +166,188 @@ class _Search:
     space: SearchSpace
     max_evaluations: int
 
-    def __call__(self, start: Sequence[float]) -> StartResult:
+    def __call__(self, start: np.ndarray) -> StartResult:
         return nelder_mead(self.evaluate, self.space, start, self.max_evaluations)
+
+
+class _Spent(Exception):
+    """The budget of a global search is used up."""
+
+
+class _Budget:
+    """The objective of a global phase: points in the unit cube, at most ``budget`` runs, the
+    best point kept (a search cut off by its budget still returns its best)."""
+
+    def __init__(self, evaluate: Callable[[np.ndarray], float], space: SearchSpace,
+                 budget: int, pool: RunPool | None = None) -> None:
+        self.evaluate, self.space, self.budget, self.pool = evaluate, space, budget, pool
+        self.count = 0
+        self.best_x: np.ndarray | None = None
+        self.best_cost = math.inf
+        self.seen: list[tuple[float, np.ndarray, np.ndarray]] = []  # (cost, u, x) of each run
+
+    @property
+    def left(self) -> int:
+        return self.budget - self.count
+
+    def _record(self, x: np.ndarray, cost: float) -> float:
+        self.count += 1
+        cost = float(cost) if math.isfinite(cost) else math.inf
+        self.seen.append((cost, self.space.to_unit(x), x))
+        if cost < self.best_cost:
+            self.best_x, self.best_cost = x, cost
+        return cost
+
+    def __call__(self, u: Sequence[float]) -> float:
+        if self.count >= self.budget:
+            raise _Spent
+        x = self.space.from_unit(u)
+        return self._record(x, self.evaluate(x))
+
+    def basins(self, count: int, starts: Sequence[np.ndarray] = (),
+               apart: float = BASIN_APART) -> list[tuple[float, np.ndarray]]:
+        """(cost, x) of the best point, then of the next best ones at least ``apart`` from
+        every point picked (in the unit cube): up to ``count`` distinct basins, best first;
+        then each given start not in one of them (a start someone chose is always refined)."""
+        picked: list[tuple[float, np.ndarray, np.ndarray]] = []
+        for cost, u, x in sorted(self.seen, key=lambda item: item[0]):
+            if all(np.linalg.norm(u - p) >= apart for _, p, _ in picked):
+                picked.append((cost, u, x))
+                if len(picked) == count:
+                    break
+        for start in starts:
+            u = self.space.to_unit(start)
+            cost = next((c for c, v, _ in self.seen if np.allclose(v, u, rtol=0, atol=1e-9)),
+                        None)
+            if cost is not None and all(np.linalg.norm(u - p) >= apart for _, p, _ in picked):
+                picked.append((cost, u, start))
+        return [(cost, x) for cost, _, x in picked]
+
+    def many(self, units: Sequence[Sequence[float]]) -> list[float]:
+        """Costs of several points (in the pool's workers when there is one), in order."""
+        if self.pool is None:
+            return [self(u) for u in units]
+        if self.count + len(units) > self.budget:
+            raise _Spent
+        xs = [self.space.from_unit(u) for u in units]
+        return [self._record(x, c) for x, c in zip(xs, self.pool.map(self.evaluate, xs))]
+
+
+def _differential_evolution(budget: _Budget, starts: list[np.ndarray],
+                            seed: int | None) -> bool:
+    """scipy's DE (best1bin, dithered mutation, immediate updating) in the unit cube; the
+    starts replace the first members of its Latin-hypercube population."""
+    n = budget.space.size
+    members = DE_POPULATION * n
+    from scipy.stats import qmc
+
+    init = qmc.LatinHypercube(d=n, seed=np.random.default_rng(seed)).random(members)
+    for k, start in enumerate(starts[:members]):
+        init[k] = budget.space.to_unit(start)
+    found = optimize.differential_evolution(
+        budget, [(0.0, 1.0)] * n, rng=np.random.default_rng(seed), init=init,
+        maxiter=budget.budget, tol=0.0, atol=TOLERANCE, polish=False)
+    return bool(found.success)
+
+
+def _cma(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
+    """CMA-ES in the unit cube with bounds [0, 1] from its centre (step 0.3), restarted with a
+    doubled population (IPOP) while the budget lasts; each run stops at a step of 1e-3 (the
+    polish takes over from there)."""
+    import cma
+
+    n = budget.space.size
+    mean = np.full(n, 0.5)
+    if starts:  # evaluated, so that they are polished when they are the best
+        budget.many([budget.space.to_unit(s) for s in starts])
+    rng = np.random.default_rng(seed)
+    population = 4 + int(3 * math.log(n))
+    converged = False
+    while budget.left >= population:
+        options = {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)),
+                   "popsize": population, "maxfevals": budget.left, "verbose": -9,
+                   "tolx": 1e-3}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            strategy = cma.CMAEvolutionStrategy(mean, 0.3, options)
+            while not strategy.stop():
+                points = strategy.ask()
+                strategy.tell(points, budget.many(points))
+        converged = converged or "maxfevals" not in strategy.stop()
+        mean, population = np.full(n, 0.5), 2 * population
+    return converged
+
+
+def _tpe(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
+    """Optuna's TPE sampler (multivariate, seeded) over the unit cube, the starts as its first
+    trials."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    names = [f"u{k}" for k in range(budget.space.size)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True,
+                                             n_startup_trials=TPE_STARTUP)
+    study = optuna.create_study(sampler=sampler)
+    for start in starts:
+        study.enqueue_trial(dict(zip(names, budget.space.to_unit(start))))
+
+    def objective(trial) -> float:
+        return budget([trial.suggest_float(name, 0.0, 1.0) for name in names])
+
+    study.optimize(objective, n_trials=budget.left, catch=())
+    return True
+
+
+GLOBAL = {"differential-evolution": _differential_evolution, "cma": _cma, "tpe": _tpe}
 
 
 def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
              starts: Sequence[np.ndarray], method: str = "nelder-mead",
-             max_evaluations: int = MAX_EVALUATIONS, seed: int | None = None,
+             max_evaluations: int | None = None, seed: int | None = None,
              on_start: Callable[[StartResult], None] | None = None,
              pool: RunPool | None = None) -> OptimiseResult:
-    """Best of the searches from every start (or one global search for differential
-    evolution, within [low, min(high, 2 x start_high)] per dimension). With a ``pool`` the
-    starts run in parallel (``evaluate`` must then be picklable, e.g. a ``RunCost``); results
-    are the same."""
-    if method not in METHODS:
-        raise ParameterError("method", method, f"must be one of {list(METHODS)}")
-    if not starts:
-        raise ParameterError("starts", 0, "needs at least one starting point")
+    """The best point of ``space`` for ``evaluate``.
+
+    ``nelder-mead``: a search from every start, ``max_evaluations`` each (fminsearch's 600 by
+    default); with a ``pool`` the starts run in parallel (``evaluate`` must then be picklable,
+    e.g. a ``RunCost`` adapter) with the same results. Global methods: one search of
+    ``max_evaluations`` runs in all (``BUDGETS[method]`` by default), seeded by ``seed`` and the
+    ``starts``, then polished; a pool evaluates CMA-ES's generations in parallel.
+    """
+    check_method(method)
+    budget_runs = check_budget(max_evaluations) or default_budget(method)
+    starts = [space.check(s) for s in starts]
     began = time.perf_counter()
     results: list[StartResult] = []
-    if method == "nelder-mead":
-        search = _Search(evaluate, space, max_evaluations)
-        for result in (pool.map(search, starts) if pool else map(search, starts)):
-            results.append(result)
-            if on_start:
-                on_start(result)
-    else:
-        count = [0]
 
-        def objective(x: np.ndarray) -> float:
-            count[0] += 1
-            return evaluate(space.clip(x))
-
-        bounds = [(d.low, min(d.high, 2 * d.starts_high)) for d in space.dimensions]
-        found = optimize.differential_evolution(
-            objective, bounds, seed=seed, maxiter=max(1, max_evaluations // 45), popsize=15,
-            tol=TOLERANCE, polish=False, x0=np.asarray(starts[0]))
-        results.append(StartResult(np.asarray(starts[0], dtype=float), space.clip(found.x),
-                                   float(found.fun), count[0], bool(found.success)))
+    def done(result: StartResult) -> None:
+        results.append(result)
         if on_start:
-            on_start(results[-1])
+            on_start(result)
+
+    if method == "nelder-mead":
+        if not starts:
+            raise ParameterError("starts", 0, "nelder-mead needs at least one start")
+        search = _Search(evaluate, space, budget_runs)
+        for result in (pool.map(search, starts) if pool else map(search, starts)):
+            done(result)
+    else:
+        polish_runs = max(1, min(MAX_EVALUATIONS, int(POLISH_SHARE * budget_runs)))
+        budget = _Budget(evaluate, space, max(1, budget_runs - polish_runs),
+                         pool if method == "cma" else None)
+        try:
+            converged = GLOBAL[method](budget, starts, seed)
+        except _Spent:
+            converged = False
+        origin = starts[0] if starts else space.from_unit(np.full(space.size, 0.5))
+        done(StartResult(origin, budget.best_x, budget.best_cost, budget.count, converged,
+                         "global"))
+        basins = budget.basins(POLISHED, starts)
+        for k, (cost, x) in enumerate(basins):
+            spent = sum(r.evaluations for r in results)
+            done(polish(evaluate, space, x, cost, (budget_runs - spent) // (len(basins) - k)))
     best = min(results, key=lambda r: r.cost)
     return OptimiseResult(best.x, best.cost, sum(r.evaluations for r in results),
-                          time.perf_counter() - began, results)
+                          time.perf_counter() - began, results, method=method)

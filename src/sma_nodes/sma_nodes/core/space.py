@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -125,10 +125,28 @@ class SearchSpace:
         """``x`` as a vector inside the bounds, or ParameterError naming the entry."""
         values = np.asarray(x, dtype=float)
         if values.shape != (self.size,):
-            raise ParameterError(what, list(np.atleast_1d(values)),
+            raise ParameterError(what, [float(v) for v in np.atleast_1d(values)],
                                  f"needs {self.size} values ({', '.join(self.names)})")
         for d, v in zip(self.dimensions, values):
             if not (math.isfinite(v) and d.low <= v <= d.high):
                 raise ParameterError(f"{what} {d.name}", float(v),
                                      f"must be in [{d.low:g}, {d.high:g}]")
         return values
+
+    def with_bounds(self, name: str, low: float, high: float) -> SearchSpace:
+        """This space with the dimension ``name`` searched over [low, high] instead, within its
+        declared bounds (its scale kept; random starts stay inside the new bounds)."""
+        if name not in self.names:
+            raise ParameterError("bounds", name, f"names no dimension of {list(self.names)}")
+        old = self.dimensions[self.names.index(name)]
+        for what, value in (("low", low), ("high", high)):
+            if not (math.isfinite(value) and old.low <= value <= old.high):
+                raise ParameterError(f"{name}.{what}", value,
+                                     f"must be in [{old.low:g}, {old.high:g}]")
+        if not low < high:
+            raise ParameterError(f"{name}.high", high, f"must be > low = {low:g}")
+        floor = min(old.floor, 0.5 * high) if low <= 0.0 else min(old.floor, low)
+        start_high = min(old.starts_high, high)
+        new = replace(old, low=float(low), high=float(high), floor=floor,
+                      start_high=start_high if start_high > low else None)
+        return SearchSpace(tuple(new if d.name == name else d for d in self.dimensions))
