@@ -112,6 +112,10 @@ class BagWriter:
             self.first_ns = int(t_ns)
         self.last_ns = int(t_ns)
 
+    def add_metadata(self, name: str, info: dict) -> None:
+        """One more MCAP metadata record (e.g. what the rig measured during the run)."""
+        self._writer.add_metadata(name, {k: str(v) for k, v in info.items()})
+
     def write_chunk(self, part) -> None:
         """Samples of a run (a ``Trajectory``): per step clock, contraction, temperature,
         reference, current, all at the step's sim time."""

@@ -101,8 +101,9 @@ def add_run_arguments(parser: argparse.ArgumentParser, gains: bool = True) -> No
         _spec_option(model, spec, *(("--latent-heat",) if spec.name == "wire.latent_heat"
                                     else ()))
     control = parser.add_argument_group("controller (sma-rig controllers lists them)")
-    control.add_argument("--controller", default="pid", choices=names(),
-                         help="controller plug-in (default pid)")
+    control.add_argument("--controller", default="pid", choices=(*names(), "external"),
+                         help="controller plug-in (default pid); external: a node of yours "
+                         "that speaks the lockstep contract (README), found under --namespace")
     if gains:
         for name, (spec, owners) in controller_options().items():
             option = "--" + name.replace("_", "-")
@@ -165,17 +166,39 @@ def config_from_args(args: argparse.Namespace, with_controller: bool = True) -> 
 # ---------------------------------------------------------------- simulate
 
 def check_attach(args: argparse.Namespace) -> None:
+    if getattr(args, "namespace", None) and getattr(args, "controller", "pid") != "external":
+        raise UsageError(f"--namespace {args.namespace} is where a foreign controller runs: add "
+                         "--controller external (--attach runs on nodes started by hand)")
     if getattr(args, "attach", None) and getattr(args, "backend", "graph") != "graph":
         raise UsageError(f"--attach {args.attach} runs through the ROS graph: add "
                          "--backend graph")
 
 
+def external_run(args: argparse.Namespace) -> tuple[RunConfig, str, bool]:
+    """--controller external: the run's configuration (its controller is the foreign node;
+    the PID's defaults stand in), the rig's namespace, whether to start plant and reference."""
+    from sma_nodes.external import DEFAULT_NAMESPACE
+
+    if getattr(args, "backend", "graph") != "graph":
+        raise UsageError("--controller external runs through the ROS graph: add --backend graph")
+    if args.attach and args.namespace and args.attach != args.namespace:
+        raise UsageError(f"--attach {args.attach} and --namespace {args.namespace}: give one")
+    config = config_from_args(argparse.Namespace(**{**vars(args), "controller": "pid"}),
+                              with_controller=False)
+    return config, args.attach or args.namespace or DEFAULT_NAMESPACE, not args.attach
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from sma_nodes.jobs import run_job
+    from sma_nodes.jobs import external_run_job, run_job
 
     check_attach(args)
-    summary = run_job(config_from_args(args), args.backend, args.bag, args.csv, args.executor,
-                      args.timeout, args.attach)
+    if args.controller == "external":
+        config, namespace, spawn = external_run(args)
+        summary = external_run_job(config, namespace, spawn, args.bag, args.csv, args.executor,
+                                   args.timeout)
+    else:
+        summary = run_job(config_from_args(args), args.backend, args.bag, args.csv,
+                          args.executor, args.timeout, args.attach)
     if args.json:
         print_json(summary)
     else:
@@ -233,10 +256,66 @@ def optimise_settings(args: argparse.Namespace, config: RunConfig):
         rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None)
 
 
+def tune_dimension(spec: str):
+    """``--tune NAME:LOW:HIGH[:SCALE]`` -> a Dimension of the search space."""
+    from sma_nodes.core.space import SCALES, Dimension
+
+    parts = spec.split(":")
+    try:
+        if len(parts) not in (3, 4) or not parts[0]:
+            raise ValueError
+        low, high = float(parts[1]), float(parts[2])
+    except ValueError:
+        raise UsageError(f"--tune {spec!r}: expected NAME:LOW:HIGH[:{'|'.join(SCALES)}]") from None
+    return Dimension(parts[0], low, high, parts[3] if len(parts) == 4 else "linear")
+
+
+def cmd_tune_external(args: argparse.Namespace) -> int:
+    """optimise --controller external: tune the foreign node's parameters through the graph."""
+    from sma_nodes.core.space import SearchSpace
+    from sma_nodes.jobs import tune_job
+    from sma_nodes.optimiser import OptimiseSettings
+
+    config, namespace, spawn = external_run(args)
+    if not args.tune:
+        raise UsageError("--controller external: name the parameters to tune with "
+                         "--tune NAME:LOW:HIGH (repeatable)")
+    if args.journal:
+        raise UsageError("--journal is not available with --controller external yet")
+    space = SearchSpace(tuple(tune_dimension(spec) for spec in args.tune))
+    if len(set(space.names)) < space.size:
+        raise UsageError(f"--tune names a parameter twice: {', '.join(space.names)}")
+    try:
+        given = [space.check([float(v) for v in s.split(",")], "--start")
+                 for s in args.start or []]
+    except ValueError:
+        raise UsageError(f"--start takes {','.join(space.names)}, got {args.start}") from None
+    settings = OptimiseSettings(
+        cost=args.cost, starts=args.starts, seed=args.seed, given=given, method=args.method,
+        max_evaluations=args.max_evaluations, backend="graph", bag_dir=args.bag_dir,
+        executor=args.executor, timeout=args.timeout, rig_namespace=namespace)
+    report = ((lambda text: None) if args.json else
+              (lambda text: print(text, file=sys.stderr, flush=True)))
+    summary = tune_job(config, settings, space, spawn, report)
+    if args.json:
+        print_json(summary)
+    else:
+        values = " ".join(f"{n}={v:.6g}" for n, v in summary["parameters"].items())
+        print(f"best parameters of {summary['controller']['node']}: {values}; "
+              f"{args.cost.upper()} = {summary['cost']:.6g}, e_n = {summary['normalized']:.6g} "
+              f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s)")
+    return 0
+
+
 def cmd_optimise(args: argparse.Namespace) -> int:
     from sma_nodes.jobs import optimise_job
 
     check_attach(args)
+    if args.controller == "external":
+        return cmd_tune_external(args)
+    if args.tune:
+        raise UsageError("--tune tunes a foreign controller's parameters: add --controller "
+                         "external (a registered controller's parameters are tuned without it)")
     config = config_from_args(args, with_controller=False)
     report = ((lambda text: None) if args.json else
               (lambda text: print(text, file=sys.stderr, flush=True)))
@@ -497,6 +576,10 @@ def build_parser() -> argparse.ArgumentParser:
                      "cost read back from the bag")
     opt.add_argument("--bag-dir", default="bags", help="graph backend: where the bags go")
     add_graph_arguments(opt)
+    opt.add_argument("--tune", action="append", metavar="NAME:LOW:HIGH[:SCALE]",
+                     help="--controller external: a double parameter of the node to tune, "
+                     "within [LOW, HIGH] (scale linear or log0; repeatable; --start then "
+                     "takes the values in this order)")
     opt.add_argument("--journal", metavar="PATH", help="record every evaluation; an "
                      "interrupted optimisation resumes from it")
     opt.add_argument("--json", action="store_true")
@@ -606,6 +689,9 @@ def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--attach", metavar="NAMESPACE",
                        help="run on plant/controller/reference nodes already running under "
                        "NAMESPACE (started with the run's parameters) instead of starting them")
+    group.add_argument("--namespace", metavar="NS",
+                       help="--controller external: plant and reference start under NS, where "
+                       "your controller runs (default /rig)")
 
 
 def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:

@@ -162,3 +162,41 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
                  f" steps/s; optimisation {summary['evaluations']} runs in "
                  f"{summary['wall_time_s']:.1f} s")
     return lines, agree
+
+
+def external_run_job(config: RunConfig, namespace: str, spawn: bool = True,
+                     bag: str | None = None, csv: str | None = None, executor: str = "events",
+                     timeout: float = 10.0) -> dict:
+    """One run of a foreign controller node under ``namespace`` (``sma_nodes.external``):
+    the summary of every run, with the controller's name, latency and contract check."""
+    from sma_nodes.external import run_external
+
+    result = run_external(config, namespace, bag=bag, executor=executor, timeout=timeout,
+                          spawn=spawn)
+    if csv:
+        sink = CsvSink(Path(csv))
+        sink(result.trajectory)
+        sink.close()
+    summary = {**result.summary(), "backend": "graph", "scheme": config.scheme.name,
+               "reference": config.reference.describe()}
+    if bag:
+        summary["bag"] = str(bag)
+    return summary
+
+
+def tune_job(config: RunConfig, settings: OptimiseSettings, space, spawn: bool = True,
+             report: Callable[[str], None] = lambda text: None) -> dict:
+    """Tune a foreign controller's double parameters (``space``) through the graph; the
+    summary: best parameters, cost, every start's result, the controller."""
+    from sma_nodes.optimiser import tune_external
+
+    result, best = tune_external(config, settings, space, spawn, report)
+    return {"parameters": dict(zip(space.names, result.x.tolist())), "cost": result.cost,
+            "normalized": best["normalized"], "evaluations": result.evaluations,
+            "wall_time_s": result.wall_time_s, "cost_function": settings.cost,
+            "method": settings.method, "reference": config.reference.describe(),
+            "backend": "graph", "controller": best["controller"],
+            "starts": [{"start": r.start.tolist(), "x": r.x.tolist(), "cost": r.cost,
+                        "evaluations": r.evaluations, "converged": r.converged}
+                       for r in result.starts],
+            "bags": best["bags"]}

@@ -26,6 +26,7 @@ from sma_nodes.core.optimise import (
 )
 from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.simulate import RunCost
+from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError
 
 BACKENDS = ("inproc", "graph")
@@ -179,3 +180,33 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
                           on_start=on_start, pool=pool)
     result.reused = progress.reused
     return result
+
+
+def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSpace,
+                  spawn: bool = True, report: Callable[[str], None] = lambda text: None
+                  ) -> tuple[OptimiseResult, dict]:
+    """Tune the double parameters of a foreign controller (``space``: their names and bounds)
+    running under ``settings.rig_namespace``: every evaluation sets them through the node's
+    parameter services, runs the lockstep rig, records the run and scores its bag. The same
+    optimiser, starts (``settings.given``, then seeded random ones) and seed as for a
+    registered controller. Returns the result and, of its best run: e_n, the controller's
+    report, the bag folder."""
+    from sma_nodes.external import ExternalCost, ExternalRig
+
+    starts = starting_points(space, settings.starts, settings.seed, settings.given)
+    folder = Path(settings.bag_dir) / time.strftime("optimise_%Y%m%d_%H%M%S")
+    with ExternalRig(config, settings.rig_namespace, executor=settings.executor,
+                     timeout=settings.timeout, spawn=spawn) as rig:
+        rig.check_tunable(space)
+        evaluate = ExternalCost(rig, space, settings.cost, folder, report)
+
+        def on_start(result) -> None:
+            report(f"  start {np.round(result.start, 4).tolist()}: {result.cost:.6g} after "
+                   f"{result.evaluations} runs at {np.round(result.x, 6).tolist()}")
+
+        result = optimise(evaluate, space, starts, method=settings.method,
+                          max_evaluations=settings.max_evaluations, seed=settings.seed,
+                          on_start=on_start)
+    _cost, _parameters, costs, controller = evaluate.best
+    return result, {"normalized": costs.value(settings.cost, True), "controller": controller,
+                    "bags": str(folder)}

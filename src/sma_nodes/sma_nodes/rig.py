@@ -44,7 +44,12 @@ def _ros_value(value: object) -> str:
 
 
 class Rig:
-    """Three node processes under a private namespace plus an in-process client/recorder."""
+    """Three node processes under a private namespace plus an in-process client/recorder.
+
+    Subclasses change which nodes it starts (``nodes``) and how it drives a run
+    (``make_client``): ``sma_nodes.external.ExternalRig`` runs a foreign controller."""
+
+    nodes: tuple[str, ...] = NODES  # the node processes it starts (and resets, and watches)
 
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
@@ -75,7 +80,7 @@ class Rig:
         self.namespace = namespace or (f"/sma_rig_{os.getpid()}_{next(_counter)}" if spawn
                                        else "/")
         # a spawned rig gets a /clock of its own; attached nodes keep theirs
-        self.clock_topic = f"{self.namespace}/clock" if spawn else topics.CLOCK
+        self.clock_topic = topics.resolve(self.namespace, "clock") if spawn else topics.CLOCK
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="sma_rig_logs_"))
         self.processes: dict[str, subprocess.Popen] = {}
         self.controller = controller
@@ -88,11 +93,11 @@ class Rig:
             parameters["plant"]["timeout"] = self.timeout
             if controller is not None:
                 parameters["controller"] = controller[1]
-            for name in NODES if spawn else ():
+            for name in self.nodes if spawn else ():
                 module = controller[0] if controller is not None and name == "controller" \
                     else name
                 self._spawn(name, {**parameters[name], "executor": executor}, module)
-            self.client = _Client(self)
+            self.client = self.make_client()
         except BaseException:
             self.close()
             raise
@@ -108,6 +113,10 @@ class Rig:
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - owned by the process
         self.processes[name] = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
                                                 stdin=subprocess.DEVNULL)
+
+    def make_client(self) -> RigClient:
+        """The in-process node that drives this rig's runs."""
+        return RigClient(self)
 
     def check_processes(self) -> None:
         for name, process in self.processes.items():
@@ -146,7 +155,7 @@ class Rig:
         self.close()
 
 
-class _Client:
+class RigClient:
     """In-process node that sets the controller's parameters, resets and starts runs, and
     records them."""
 
@@ -159,12 +168,12 @@ class _Client:
         self.executor = make_executor("events", rig.context)
         self.status: dict[str, dict] = {}
         self.wake = Future()
-        for name in NODES:
+        for name in rig.nodes:
             self.node.create_subscription(
                 String, f"{name}/status", lambda message, name=name: self.on_status(name, message),
                 STATUS_QOS)
         self.services = {(name, verb): self.node.create_client(Trigger, f"{name}/{verb}")
-                         for name in NODES for verb in ("reset", "start")
+                         for name in rig.nodes for verb in ("reset", "start")
                          if verb == "reset" or name == "plant"}
         self.parameters = AsyncParameterClient(self.node, f"{rig.namespace}/controller")
         self.executor.add_node(self.node)
@@ -179,7 +188,7 @@ class _Client:
         expected = node_parameters(self.rig.config)
         mismatches = []
         expected["controller"] = {"controller": expected["controller"]["controller"]}
-        for name in ("plant", "reference", "controller"):
+        for name in self.rig.nodes:
             wanted = {k: v for k, v in expected[name].items() if k != "use_sim_time"}
             client = AsyncParameterClient(self.node, f"{self.rig.namespace}/{name}")
             self.spin(client.services_are_ready, f"the {name} node's parameter services",
@@ -238,14 +247,17 @@ class _Client:
             if not result.successful:
                 raise SmaError(f"controller refused the parameters {params}: {result.reason}")
 
-    def connected(self) -> bool:
-        """Every node (and the recorder) sees every peer it needs, from its own side."""
-        need = {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
+    def peers(self) -> dict:
+        """Per node: (publishers, subscriptions) -> the endpoint count each must see."""
+        return {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
                           {topics.CURRENT: 1}),
                 "controller": ({topics.CURRENT: 2}, {topics.REFERENCE: 1,
                                                     topics.CONTRACTION: 1, "clock": 1}),
                 "reference": ({topics.REFERENCE: 2}, {"clock": 1})}
-        for name, (publishers, subscriptions) in need.items():
+
+    def connected(self) -> bool:
+        """Every node (and the recorder) sees every peer it needs, from its own side."""
+        for name, (publishers, subscriptions) in self.peers().items():
             status = self.status.get(name)
             if status is None:
                 return False
@@ -257,45 +269,38 @@ class _Client:
         return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
                    if not s.topic_name.startswith("/parameter_events"))
 
+    def describe(self, params: ControllerParams) -> dict:
+        """The run's configuration as the bag records it."""
+        return self.rig.config.with_controller(params).describe()
+
+    def prepare(self, params: ControllerParams) -> None:
+        """Set the controller up for a run (unless another node plays it) and reset every
+        node."""
+        if self.rig.controller is None:
+            self.set_controller(params)
+        for name in ("controller", "reference", "plant"):
+            self.call(name, "reset")
+
     def run(self, params: ControllerParams, bag: str | Path | None) -> RunResult:
-        config = self.rig.config.with_controller(params)
         scratch = None
         if bag is None:
             scratch = Path(tempfile.mkdtemp(prefix="sma_rig_bag_"))
             bag = scratch / "run"
         self.recorder = RecorderNode(
-            path=str(bag), run_config=config.describe(), keep=True,
+            path=str(bag), run_config=self.describe(params), keep=True,
             namespace=self.rig.namespace, context=self.rig.context,
             cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
         self.executor.add_node(self.recorder)
         try:
             if not self.checked:
                 self.check_attached()
-            if self.rig.controller is None:
-                self.set_controller(params)
-            for name in ("controller", "reference", "plant"):
-                self.call(name, "reset")
+            self.prepare(params)
             self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
             self.rig.ready_timeout = self.rig.timeout  # up: from now on every wait is short
             self.status.pop("plant", None)
             started = time.perf_counter()
             self.call("plant", "start")
-            progress = [0, time.monotonic()]
-
-            def finished() -> bool:
-                state = self.status.get("plant", {}).get("state")
-                if state == "failed":
-                    raise PeerTimeout(f"run failed: {self.status['plant']['detail']}")
-                count = self.recorder.counts[topics.CURRENT]
-                if count != progress[0]:
-                    progress[:] = [count, time.monotonic()]
-                elif time.monotonic() - progress[1] > self.rig.timeout:
-                    raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
-                                      f"{count}: a node is stuck or gone")
-                return state == "done" and self.recorder.pending() == 0 and (
-                    self.recorder.counts[topics.CURRENT] == len(self.recorder.clock_times))
-
-            self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
+            self.wait_for_end()
             wall = time.perf_counter() - started
         finally:
             self.executor.remove_node(self.recorder)
@@ -308,11 +313,30 @@ class _Client:
                                 np.array(values[topics.CONTRACTION]),
                                 np.array(values[topics.TEMPERATURE]),
                                 np.array(values[topics.CURRENT]))
-        accumulator = CostAccumulator(config.reference)
+        accumulator = CostAccumulator(self.rig.config.reference)
         accumulator.feed(trajectory.t_ns, trajectory.reference, trajectory.contraction)
         steps = len(trajectory) - 1
         return RunResult(accumulator.result(), steps, float(trajectory.t_ns[-1]) * 1e-9, wall,
                          trajectory)
+
+    def wait_for_end(self) -> None:
+        """Spin until the plant reports the run done and the recorder has written it all."""
+        progress = [0, time.monotonic()]
+
+        def finished() -> bool:
+            state = self.status.get("plant", {}).get("state")
+            if state == "failed":
+                raise PeerTimeout(f"run failed: {self.status['plant']['detail']}")
+            count = self.recorder.counts[topics.CURRENT]
+            if count != progress[0]:
+                progress[:] = [count, time.monotonic()]
+            elif time.monotonic() - progress[1] > self.rig.timeout:
+                raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
+                                  f"{count}: a node is stuck or gone")
+            return state == "done" and self.recorder.pending() == 0 and (
+                self.recorder.counts[topics.CURRENT] == len(self.recorder.clock_times))
+
+        self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
 
     def destroy(self) -> None:
         self.executor.shutdown()
