@@ -100,6 +100,7 @@ class BagWriter:
         if config is not None:
             info["config"] = json.dumps(config.describe())
         self._writer.add_metadata(RUN_METADATA, {k: str(v) for k, v in info.items()})
+        self._file.flush()  # a writer killed before its first chunk leaves a readable file
         self.closed = False
 
     def write(self, key: str, t_ns: int, payload: bytes) -> None:

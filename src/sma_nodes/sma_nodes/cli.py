@@ -12,8 +12,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from sma_nodes import lifetime
 from sma_nodes.core import RunConfig
 from sma_nodes.errors import SmaError
+from sma_nodes.files import check_new_file, check_new_folder, new_folder, open_new_file
 
 EXIT_USAGE = 2
 
@@ -175,7 +177,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     check_attach(args)
     summary = run_job(config_from_args(args), args.backend, args.bag, args.csv, args.executor,
-                      args.timeout, args.attach)
+                      args.timeout, args.attach, force=args.force)
     if args.json:
         print_json(summary)
     else:
@@ -273,6 +275,11 @@ def cmd_study(args: argparse.Namespace) -> int:
     from sma_nodes.report import write_report
 
     e_star = dict.fromkeys(("j1", "j2", "j3"), args.e_star) if args.e_star else None
+    from sma_nodes.core.parallel import check_workers
+
+    check_workers(args.workers)
+    if not args.force:
+        check_new_folder(args.out, "--out")
 
     def progress(row, result) -> None:
         if not args.json:
@@ -446,7 +453,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(sim)
     sim.add_argument("--json", action="store_true", help="print one JSON object")
     sim.add_argument("--csv", metavar="PATH", help="write the trajectory t,r,y,T,i")
-    sim.add_argument("--bag", metavar="PATH", help="record the run as a rosbag2/MCAP bag")
+    sim.add_argument("--bag", metavar="PATH", help="record the run as a rosbag2/MCAP bag "
+                     "(a new folder)")
+    sim.add_argument("--force", action="store_true", help="replace an existing --csv file")
     sim.add_argument("--backend", choices=("inproc", "graph"), default="inproc",
                      help="in process, or through the ROS graph (separate node processes)")
     add_graph_arguments(sim)
@@ -457,7 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(rig)
     rig.add_argument("--json", action="store_true")
     rig.add_argument("--csv", metavar="PATH")
-    rig.add_argument("--bag", metavar="PATH", help="bag folder (default bags/rig_<time>)")
+    rig.add_argument("--bag", metavar="PATH", help="bag folder, new (default "
+                     "bags/rig_<time>)")
+    rig.add_argument("--force", action="store_true", help="replace an existing --csv file")
     add_graph_arguments(rig)
     rig.set_defaults(handler=cmd_rig, backend="graph")
 
@@ -467,6 +478,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(par)
     par.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     par.add_argument("--out", metavar="FILE", help="write it here instead of printing it")
+    par.add_argument("--force", action="store_true", help="replace an existing --out file")
     par.set_defaults(handler=cmd_params)
 
     ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag")
@@ -504,7 +516,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = commands.add_parser("study", help="re-optimise Tables 6.1-6.3, cross-evaluate, "
                              "bandwidths, report with plots")
-    st.add_argument("--out", default="report", help="report folder")
+    st.add_argument("--out", default="report", help="report folder (new or empty)")
+    st.add_argument("--force", action="store_true", help="write into an existing --out folder")
     st.add_argument("--starts", type=int, default=8)
     st.add_argument("--seed", type=int, default=1)
     st.add_argument("--cycles", type=int, default=5)
@@ -631,7 +644,8 @@ def cmd_params(args: argparse.Namespace) -> int:
 
     text = params_yaml(config_from_args(args), args.mode)
     if args.out:
-        Path(args.out).write_text(text)
+        with open_new_file(args.out, "--out", args.force) as out:
+            out.write(text)
     else:
         print(text, end="")
     return 0
@@ -640,9 +654,19 @@ def cmd_params(args: argparse.Namespace) -> int:
 def cmd_rig(args: argparse.Namespace) -> int:
     import time
 
-    if not args.bag:
-        args.bag = str(Path("bags") / time.strftime("rig_%Y%m%d_%H%M%S"))
-    return cmd_simulate(args)
+    if args.bag:
+        return cmd_simulate(args)
+    config_from_args(args)  # a bad run is refused before the folder is made
+    if args.csv:
+        check_new_file(args.csv, "--csv", args.force)
+    args.bag = str(new_folder("bags", time.strftime("rig_%Y%m%d_%H%M%S")))
+    try:
+        return cmd_simulate(args)
+    except BaseException:
+        from sma_nodes.files import remove_if_empty
+
+        remove_if_empty(args.bag)
+        raise
 
 
 def load_plugins(argv: Sequence[str]) -> None:
@@ -658,21 +682,38 @@ def load_plugins(argv: Sequence[str]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        load_plugins(argv)
-    except SmaError as error:
-        print(f"sma-rig: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return args.handler(args)
-    except (SmaError, ValueError, OSError) as error:
-        print(f"sma-rig {args.command}: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        return 130
+    """The command line; SIGINT and SIGTERM stop a command cleanly (bag finished, nodes
+    stopped) with status 130 / 143 and one line."""
+    with lifetime.signals_as_exceptions():
+        command = "sma-rig"
+        try:
+            argv = list(sys.argv[1:] if argv is None else argv)
+            load_plugins(argv)
+            args = build_parser().parse_args(argv)
+            command = f"sma-rig {args.command}"
+            return args.handler(args)
+        except (SmaError, ValueError, OSError) as error:
+            print(f"{command}: error: {error}", file=sys.stderr)
+            return EXIT_USAGE
+        except MemoryError:
+            print(f"{command}: error: out of memory (a run this long does not fit)",
+                  file=sys.stderr)
+            return EXIT_USAGE
+        except BaseException as error:
+            # the signal itself, or what it became inside an extension (an ImportError out
+            # of an interrupted import, say)
+            if not isinstance(error, KeyboardInterrupt) and lifetime.signalled() is None:
+                raise
+            status = (lifetime.exit_status(error) if isinstance(error, KeyboardInterrupt)
+                      else 128 + lifetime.signalled())
+            print(f"{command}: stopped by {signal_name(status)}", file=sys.stderr)
+            return status
+
+
+def signal_name(status: int) -> str:
+    import signal
+
+    return signal.Signals(status - 128).name
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -14,14 +14,17 @@ import numpy as np
 from sma_nodes.core import RunConfig, Step, simulate
 from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.thesis import thesis_row as _thesis_row
+from sma_nodes.files import check_new_file, check_new_folder, new_folder, open_new_file
 from sma_nodes.optimiser import OptimiseSettings, best_params, run_optimisation
 
 
 class CsvSink:
-    """Streams a run's samples to a CSV file: t (s), r (mm), y (mm), T (°C), i (A)."""
+    """Streams a run's samples to a CSV file: t (s), r (mm), y (mm), T (°C), i (A); a new
+    file unless ``force``."""
 
-    def __init__(self, path: Path) -> None:
-        self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed by close()
+    def __init__(self, path: Path, force: bool = False) -> None:
+        self.path = path
+        self.file = open_new_file(path, "--csv", force)
         self.file.write("t,r,y,T,i\n")
 
     def __call__(self, part) -> None:
@@ -32,6 +35,11 @@ class CsvSink:
     def close(self) -> None:
         self.file.close()
 
+    def discard(self) -> None:
+        """The run failed: the file this run created goes (a replaced one is lost anyway)."""
+        self.file.close()
+        self.path.unlink(missing_ok=True)
+
 
 def run_summary(config: RunConfig, result, backend: str) -> dict:
     return {**result.summary(), "backend": backend, "scheme": config.scheme.name,
@@ -41,10 +49,16 @@ def run_summary(config: RunConfig, result, backend: str) -> dict:
 
 def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
             csv: str | None = None, executor: str = "events", timeout: float = 10.0,
-            attach: str | None = None) -> dict:
-    """One run, streamed to a CSV file and/or recorded to a bag; its summary."""
+            attach: str | None = None, force: bool = False) -> dict:
+    """One run, streamed to a CSV file and/or recorded to a bag; its summary. Both targets
+    are checked before anything starts: an existing CSV file is replaced only with
+    ``force``, a bag folder must be new (or empty)."""
+    if csv:
+        check_new_file(csv, "--csv", force)
+    if bag:
+        check_new_folder(bag, "--bag")
     sinks: list[Callable] = []
-    sink = CsvSink(Path(csv)) if csv else None
+    sink = CsvSink(Path(csv), force) if csv else None
     if sink:
         sinks.append(sink)
     try:
@@ -68,9 +82,12 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
             finally:
                 if writer:
                     writer.close()
-    finally:
+    except BaseException:
         if sink:
-            sink.close()
+            sink.discard()
+        raise
+    if sink:
+        sink.close()
     summary = run_summary(config, result, backend)
     if bag:
         summary["bag"] = str(bag)
@@ -134,7 +151,7 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
         "in process)")
     summary, best = optimise_job(config, settings)
     local = simulate(best)
-    bag = Path(bag_dir) / time.strftime(f"main_{name}_%Y%m%d_%H%M%S")
+    bag = new_folder(bag_dir, time.strftime(f"main_{name}_%Y%m%d_%H%M%S"))  # its own
     say(f"2. verifying through the ROS graph (3 node processes), recording {bag}")
     graph = run_graph(best, bag=bag, executor=executor, timeout=timeout, attach=attach)
     say(f"3. evaluating {bag} offline")

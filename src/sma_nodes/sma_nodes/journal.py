@@ -26,17 +26,8 @@ class JournalCost:
         self.known: dict[tuple[float, ...], float] = {}
         self.reused = 0
         if self.path.exists() and self.path.stat().st_size:
-            lines = self.path.read_text().splitlines()
-            first = json.loads(lines[0])
-            if first.get("header") != header:
-                raise SmaError(f"{self.path}: journal of another optimisation "
-                               f"({first.get('header')}); use a new journal file")
-            for line in lines[1:]:
-                try:
-                    entry = json.loads(line)
-                except json.JSONDecodeError:  # a line cut short by a crash: evaluate again
-                    continue
-                self.known[tuple(entry["x"])] = entry["cost"]
+            self.known = read_journal(self.path, header)
+            _drop_cut_line(self.path)
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.path.write_text(json.dumps({"header": header}) + "\n")
@@ -60,3 +51,62 @@ class JournalCost:
 
     def close(self) -> None:
         self._file.close()
+
+
+def _entry(text: str, size: int | None) -> tuple[tuple[float, ...], float] | None:
+    """(x, cost) of a journal line whose vector has ``size`` entries, or None if it is not
+    one."""
+    try:
+        entry = json.loads(text)
+    except ValueError:
+        return None
+    if not isinstance(entry, dict) or set(entry) != {"x", "cost"}:
+        return None
+    x, cost = entry["x"], entry["cost"]
+    numbers = (*x, cost) if isinstance(x, list) else ()
+    if (size is not None and len(numbers) != size + 1) or len(numbers) < 2 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in numbers):
+        return None
+    return tuple(float(v) for v in x), float(cost)
+
+
+def _drop_cut_line(path: Path) -> None:
+    """A last line cut short by a crash (no newline) is dropped before appending, so the next
+    entry starts a line of its own; every complete line stays as it was, byte for byte."""
+    data = path.read_bytes()
+    if not data.endswith(b"\n"):
+        with open(path, "r+b") as handle:
+            handle.truncate(data.rfind(b"\n") + 1)
+
+
+def read_journal(path: Path, header: dict) -> dict[tuple[float, ...], float]:
+    """The evaluations of a journal whose header is ``header``. The last line may be cut
+    short by a crash (it is evaluated again); anything else that is not a journal line is
+    refused, naming the file, the line and its text."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError:
+        raise SmaError(f"{path}: not a journal (not UTF-8 text); use a new journal "
+                       "file") from None
+    try:
+        first = json.loads(lines[0])
+    except ValueError:
+        first = None
+    if not isinstance(first, dict) or not isinstance(first.get("header"), dict):
+        raise SmaError(f"{path}:1: not a journal header ({lines[0][:60]!r}); use a new journal "
+                       "file")
+    if first["header"] != header:
+        raise SmaError(f"{path}: journal of another optimisation "
+                       f"({first['header']}); use a new journal file")
+    names = header.get("parameters")
+    size = len(names) if isinstance(names, list) else None
+    known = {}
+    for number, line in enumerate(lines[1:], start=2):
+        entry = _entry(line, size)
+        if entry is None:
+            if number == len(lines):  # cut short by a crash while writing: evaluate again
+                break
+            raise SmaError(f"{path}:{number}: not a journal entry ({line[:60]!r}); expected "
+                           '{"x": [...], "cost": c}')
+        known[entry[0]] = entry[1]
+    return known

@@ -7,7 +7,6 @@ to them with ``RunConfig.with_vector``. Used by ``sma-rig optimise``, ``sma-rig 
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
@@ -24,7 +23,7 @@ from sma_nodes.core.optimise import (
     optimise,
     starting_points,
 )
-from sma_nodes.core.parallel import RunPool
+from sma_nodes.core.parallel import RunPool, check_workers
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.errors import ParameterError
 
@@ -56,8 +55,7 @@ class OptimiseSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ParameterError(name, value, "must be a whole number >= 1")
-        if self.workers is not None and (not isinstance(self.workers, int) or self.workers < 1):
-            raise ParameterError("workers", self.workers, "must be a whole number >= 1")
+        check_workers(self.workers)
 
 
 def best_params(config: RunConfig, x) -> ControllerParams:
@@ -125,9 +123,8 @@ class GraphCost:
         from sma_nodes.bag import evaluate_bag
 
         self.count += 1
-        bag = self.bag_dir / f"evaluation_{self.count:05d}"
-        if bag.exists():
-            shutil.rmtree(bag)  # left by an interrupted optimisation that is being resumed
+        bag = self.bag_dir / f"evaluation_{self.count:05d}"  # refused if it exists: never
+        # overwritten or removed (each optimisation has a folder of its own)
         params = x if isinstance(x, ControllerParams) else best_params(self.rig.config, x)
         self.rig.run(params, bag=bag)
         return evaluate_bag(bag).costs.value(self.cost)
@@ -148,29 +145,34 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
                f"after {result.evaluations} runs ({params_text(best_params(config, result.x))})")
 
     with ExitStack() as stack:
-        pool = None
-        if settings.backend == "graph":
-            from sma_nodes.rig import Rig
-
-            attach = settings.rig_namespace is not None
-            rig = stack.enter_context(Rig(config, executor=settings.executor,
-                                          timeout=settings.timeout,
-                                          namespace=settings.rig_namespace, spawn=not attach))
-            folder = Path(settings.bag_dir) / time.strftime("optimise_%Y%m%d_%H%M%S")
-            evaluate = GraphCost(rig, settings.cost, folder)
-        else:
-            evaluate = RunCost(config, settings.cost)
-            if not settings.journal and on_update is None:
-                pool = stack.enter_context(RunPool(settings.workers))
-        if settings.journal:
+        pool = journal = None
+        if settings.journal:  # a journal of another optimisation is refused before any start
             from sma_nodes.journal import JournalCost
 
             header = {"cost": settings.cost, "controller": config.controller_name,
                       "parameters": list(space.names), "config": config.describe(),
                       "starts": [list(map(float, s)) for s in starts],
                       "method": settings.method, "max_evaluations": settings.max_evaluations}
-            journal = JournalCost(evaluate, settings.journal, header, on_evaluation=progress)
+            journal = JournalCost(None, settings.journal, header, on_evaluation=progress)
             stack.callback(journal.close)
+        if settings.backend == "graph":
+            from sma_nodes.files import new_folder, remove_if_empty
+            from sma_nodes.rig import Rig
+
+            attach = settings.rig_namespace is not None
+            rig = stack.enter_context(Rig(config, executor=settings.executor,
+                                          timeout=settings.timeout,
+                                          namespace=settings.rig_namespace, spawn=not attach))
+            # a folder of this optimisation's own, even if another starts in the same second
+            folder = new_folder(settings.bag_dir, time.strftime("optimise_%Y%m%d_%H%M%S"))
+            stack.callback(remove_if_empty, folder)
+            evaluate = GraphCost(rig, settings.cost, folder)
+        else:
+            evaluate = RunCost(config, settings.cost)
+            if not settings.journal and on_update is None:
+                pool = stack.enter_context(RunPool(settings.workers))
+        if journal is not None:
+            journal.evaluate = evaluate
             evaluate = journal
         elif pool is None:
             evaluate = _Counted(evaluate, progress)

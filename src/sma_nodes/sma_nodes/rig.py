@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -26,9 +27,10 @@ from rclpy.task import Future
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from sma_nodes import topics
+from sma_nodes import lifetime, topics
 from sma_nodes.core import ControllerParams, CostAccumulator, RunConfig, RunResult, Trajectory
-from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
+from sma_nodes.errors import BagError, ParameterError, PeerTimeout, SmaError
+from sma_nodes.files import check_new_folder, remove_if_empty
 from sma_nodes.nodes.base import EXECUTORS, STATUS_QOS, make_executor
 from sma_nodes.nodes.config import PEER_TIMEOUT_S, node_parameters
 from sma_nodes.nodes.recorder import RecorderNode
@@ -76,9 +78,15 @@ class Rig:
                                        else "/")
         # a spawned rig gets a /clock of its own; attached nodes keep theirs
         self.clock_topic = f"{self.namespace}/clock" if spawn else topics.CLOCK
-        self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="sma_rig_logs_"))
+        # node logs: a folder of the rig's own is removed after a clean close, kept (and
+        # named in the error) after a failure; a folder given by the caller is left alone
+        self.own_log_dir = spawn and log_dir is None
+        self.log_dir = (Path(tempfile.mkdtemp(prefix="sma_rig_logs_")) if self.own_log_dir
+                        else Path(log_dir) if log_dir else None)
         self.processes: dict[str, subprocess.Popen] = {}
         self.controller = controller
+        # the nodes stop when this process ends, however it ends (kill -9 included)
+        self.lifeline = lifetime.Lifeline() if spawn else None
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.
                    SignalHandlerOptions.NO)
@@ -93,8 +101,8 @@ class Rig:
                     else name
                 self._spawn(name, {**parameters[name], "executor": executor}, module)
             self.client = _Client(self)
-        except BaseException:
-            self.close()
+        except BaseException as error:
+            self.__exit__(type(error), error, None)
             raise
 
     def _spawn(self, name: str, parameters: dict, module: str | None = None) -> None:
@@ -105,16 +113,23 @@ class Rig:
             command += ["-r", f"__node:={name}"]  # plays the role of ``name`` in the rig
         for key, value in parameters.items():
             command += ["-p", f"{key}:={_ros_value(value)}"]
-        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - owned by the process
-        self.processes[name] = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
-                                                stdin=subprocess.DEVNULL)
+        with open(self.log_dir / f"{name}.log", "wb") as log:  # the child keeps its copy
+            # a session of its own: a terminal's Ctrl-C reaches the runner, which stops the
+            # nodes after finishing the bag, not the nodes first
+            self.processes[name] = subprocess.Popen(
+                command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                start_new_session=True, **self.lifeline.child_options())
 
     def check_processes(self) -> None:
         for name, process in self.processes.items():
             code = process.poll()
             if code is not None:
+                how = (f"was killed by {signal.Signals(-code).name}" if code < 0
+                       else f"exited with status {code}")
                 tail = (self.log_dir / f"{name}.log").read_text(errors="replace")[-400:]
-                raise SmaError(f"the {name} node exited with status {code}: {tail.strip()}")
+                tail = " ".join(line for line in tail.strip().splitlines()
+                                if "RTPS_TRANSPORT_SHM" not in line)
+                raise SmaError(f"the {name} node {how}" + (f": {tail}" if tail else ""))
 
     def run(self, params: ControllerParams | None = None,
             bag: str | Path | None = None) -> RunResult:
@@ -122,28 +137,39 @@ class Rig:
         controller); recorded to ``bag`` if given."""
         return self.client.run(params or self.config.controller, bag)
 
-    def close(self) -> None:
-        """SIGINT every node, wait, kill what is left; shut the client down."""
-        for process in self.processes.values():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 5.0
-        for process in self.processes.values():
-            try:
-                process.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-        if self.client is not None:
-            self.client.destroy()
-            self.client = None
-        rclpy.try_shutdown(context=self.context)
+    def close(self, failed: bool = False) -> None:
+        """SIGINT every node, wait, kill what is left; shut the client down. The rig's log
+        folder is removed unless ``failed`` (then ``self.log_dir`` names what is kept). A
+        signal meanwhile is raised once everything is closed."""
+        with lifetime.deferred():
+            for process in self.processes.values():
+                if process.poll() is None:
+                    process.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + 5.0
+            for process in self.processes.values():
+                try:
+                    process.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+            if self.lifeline is not None:
+                self.lifeline.close()
+            if self.client is not None:
+                self.client.destroy()
+                self.client = None
+            rclpy.try_shutdown(context=self.context)
+            if self.own_log_dir and not failed and self.log_dir.is_dir():
+                shutil.rmtree(self.log_dir, ignore_errors=True)
 
     def __enter__(self) -> Rig:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, kind: type | None, error: BaseException | None, _tb: object) -> None:
+        failed = error is not None and not isinstance(error, KeyboardInterrupt)
+        self.close(failed=failed)
+        if failed and self.own_log_dir and isinstance(error, SmaError) and error.args:
+            error.args = (f"{error.args[0]} (node logs kept in {self.log_dir})",
+                          *error.args[1:])
 
 
 class _Client:
@@ -168,7 +194,7 @@ class _Client:
                          if verb == "reset" or name == "plant"}
         self.parameters = AsyncParameterClient(self.node, f"{rig.namespace}/controller")
         self.executor.add_node(self.node)
-        self.recorder = None
+        self.recorder: RecorderNode | None = None
         self.checked = not rig.attached
 
     def check_attached(self) -> None:
@@ -202,13 +228,14 @@ class _Client:
         callbacks must not wait on Python checks); a finished run wakes it early.
         """
         deadline = time.monotonic() + timeout
-        while not until():
+        # a dead node is named first, before any timeout it causes
+        while not (self.rig.check_processes() or until()):
             if time.monotonic() > deadline:
                 raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
-            self.rig.check_processes()
             if self.wake.done():
                 self.wake = Future()
-            self.executor.spin_until_future_complete(self.wake, timeout_sec=poll)
+            with lifetime.deferred():  # a signal is raised here, not inside a callback
+                self.executor.spin_until_future_complete(self.wake, timeout_sec=poll)
 
     def on_status(self, name: str, message) -> None:
         self.status[name] = json.loads(message.data)
@@ -220,7 +247,9 @@ class _Client:
         self.spin(client.service_is_ready, f"the {name} node's {verb} service",
                   self.rig.ready_timeout)
         future = client.call_async(Trigger.Request())
-        self.spin(future.done, f"the {name} node to answer {verb}", self.rig.timeout)
+        # until the first run is connected a node may still be starting (services are up
+        # before its constructor has finished): the start-up timeout applies
+        self.spin(future.done, f"the {name} node to answer {verb}", self.rig.ready_timeout)
         response = future.result()
         if not response.success:
             raise SmaError(f"{name} {verb} refused: {response.message}")
@@ -233,7 +262,7 @@ class _Client:
         values = params.as_dict() if isinstance(params, ControllerParams) else vars(params)
         future = self.parameters.set_parameters(
             [Parameter(name, value=float(value)) for name, value in values.items()])
-        self.spin(future.done, "the controller to set its parameters", self.rig.timeout)
+        self.spin(future.done, "the controller to set its parameters", self.rig.ready_timeout)
         for result in future.result().results:
             if not result.successful:
                 raise SmaError(f"controller refused the parameters {params}: {result.reason}")
@@ -263,18 +292,32 @@ class _Client:
         if bag is None:
             scratch = Path(tempfile.mkdtemp(prefix="sma_rig_bag_"))
             bag = scratch / "run"
-        self.recorder = RecorderNode(
-            path=str(bag), run_config=config.describe(), keep=True,
-            namespace=self.rig.namespace, context=self.rig.context,
-            cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
-        self.executor.add_node(self.recorder)
+        else:
+            check_new_folder(bag, "bag")
+        existed = Path(bag).exists()
+        started = writer = None
+        finished_ok = False
         try:
+            # the nodes answer first: a node that refuses its parameters leaves no bag behind
             if not self.checked:
                 self.check_attached()
             if self.rig.controller is None:
                 self.set_controller(params)
             for name in ("controller", "reference", "plant"):
                 self.call(name, "reset")
+            if self.recorder is None:
+                self.recorder = RecorderNode(
+                    path=str(bag), run_config=config.describe(), keep=True,
+                    namespace=self.rig.namespace, context=self.rig.context,
+                    cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
+                # its failures are raised by the rig (one line); its progress is not news
+                self.recorder.get_logger().set_level(LoggingSeverity.FATAL)
+                self.executor.add_node(self.recorder)
+            else:
+                # one recorder for every run of the rig, a bag each: a node made per run
+                # costs native memory (~140 kB a run) and a discovery round every time
+                self.recorder.begin(str(bag), config.describe())
+            writer = self.recorder.writer
             self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
             self.rig.ready_timeout = self.rig.timeout  # up: from now on every wait is short
             self.status.pop("plant", None)
@@ -283,6 +326,8 @@ class _Client:
             progress = [0, time.monotonic()]
 
             def finished() -> bool:
+                if self.recorder.error:
+                    raise BagError(f"recording {bag} failed: {self.recorder.error}")
                 state = self.status.get("plant", {}).get("state")
                 if state == "failed":
                     raise PeerTimeout(f"run failed: {self.status['plant']['detail']}")
@@ -292,14 +337,28 @@ class _Client:
                 elif time.monotonic() - progress[1] > self.rig.timeout:
                     raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
                                       f"{count}: a node is stuck or gone")
-                return state == "done" and self.recorder.pending() == 0 and (
-                    self.recorder.counts[topics.CURRENT] == len(self.recorder.clock_times))
+                # every topic's last message in (the reference's may still be on its way
+                # when the plant says done) and written
+                steps = len(self.recorder.clock_times)
+                return state == "done" and self.recorder.pending() == 0 and all(
+                    count == steps for count in self.recorder.counts.values())
 
             self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
             wall = time.perf_counter() - started
+            finished_ok = True
         finally:
-            self.executor.remove_node(self.recorder)
-            self.recorder.destroy_node()
+            if finished_ok:
+                self.recorder.close()  # finishes the bag
+            elif self.recorder is not None:
+                # a failed run: a fresh recorder next time (no message of this one can come
+                # late into the next bag)
+                self.drop_recorder()  # finishes the bag (unless the disk is full)
+            if writer is not None and started is None and scratch is None:
+                # failed before the run began: the empty bag made here goes too
+                writer.file_path.unlink(missing_ok=True)
+                (writer.folder / "metadata.yaml").unlink(missing_ok=True)
+                if not existed:
+                    remove_if_empty(writer.folder)
             if scratch is not None:
                 shutil.rmtree(scratch, ignore_errors=True)
         values = self.recorder.values
@@ -314,7 +373,14 @@ class _Client:
         return RunResult(accumulator.result(), steps, float(trajectory.t_ns[-1]) * 1e-9, wall,
                          trajectory)
 
+    def drop_recorder(self) -> None:
+        self.executor.remove_node(self.recorder)
+        self.recorder.destroy_node()
+        self.recorder = None
+
     def destroy(self) -> None:
+        if self.recorder is not None:
+            self.drop_recorder()
         self.executor.shutdown()
         self.node.destroy_node()
 
@@ -323,6 +389,8 @@ def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = 
               timeout: float = 10.0, attach: str | None = None) -> RunResult:
     """One run through the ROS graph, recorded to ``bag`` if given: on three node processes
     started for it, or on the nodes already running under the namespace ``attach``."""
+    if bag is not None:
+        check_new_folder(bag, "bag")  # before any node starts
     with Rig(config, executor=executor, timeout=timeout, namespace=attach,
              spawn=attach is None) as rig:
         return rig.run(bag=bag)

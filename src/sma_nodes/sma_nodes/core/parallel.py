@@ -8,10 +8,25 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def check_workers(workers: int | None) -> None:
+    """``workers`` is None (one per core) or a whole number >= 1."""
+    from sma_nodes.errors import ParameterError
+
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ParameterError("workers", workers, "must be >= 1 (or unset: one per core)")
+
+
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the parent (which stops the pool): no traceback from each."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def default_workers() -> int:
@@ -19,11 +34,16 @@ def default_workers() -> int:
 
 
 class RunPool:
-    """A pool of worker processes, or the calling process itself when ``workers <= 1``."""
+    """A pool of worker processes, or the calling process itself when ``workers <= 1``.
+
+    A ``multiprocessing`` pool rather than ``concurrent.futures``: on an error or a signal
+    (``__exit__`` with an exception) its workers are terminated at once, where an executor's
+    shutdown waits for the searches under way (seconds each)."""
 
     def __init__(self, workers: int | None = None) -> None:
-        self.workers = default_workers() if workers is None else max(1, int(workers))
-        self._executor: ProcessPoolExecutor | None = None
+        check_workers(workers)
+        self.workers = default_workers() if workers is None else workers
+        self._executor = None
 
     def map(self, function: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
         """``function`` over ``items``, results in order (lazily, as they complete in order)."""
@@ -34,18 +54,23 @@ class RunPool:
             # one process per core: keep numpy's BLAS in each worker to a single thread
             for name in BLAS_THREADS:
                 os.environ.setdefault(name, "1")
-            self._executor = ProcessPoolExecutor(
-                self.workers, mp_context=multiprocessing.get_context("spawn"))
+            self._executor = multiprocessing.get_context("spawn").Pool(
+                self.workers, initializer=_ignore_sigint)
         chunk = max(1, len(items) // (4 * self.workers))
-        return self._executor.map(function, items, chunksize=chunk)
+        return self._executor.imap(function, items, chunksize=chunk)
 
-    def close(self) -> None:
+    def close(self, terminate: bool = False) -> None:
+        """Let the workers finish (or, ``terminate``, end them now) and wait for them."""
         if self._executor is not None:
-            self._executor.shutdown(cancel_futures=True)
+            if terminate:
+                self._executor.terminate()
+            else:
+                self._executor.close()
+            self._executor.join()
             self._executor = None
 
     def __enter__(self) -> RunPool:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, kind: type | None, *exc: object) -> None:
+        self.close(terminate=kind is not None)

@@ -94,6 +94,7 @@ class RigNode(Node):
         self.warned: set[str] = set()
         self.state = "idle"
         self.detail = ""
+        self.extra: dict[str, Any] = {}  # e.g. the finished run's steps: in every status
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
         self.add_on_set_parameters_callback(self._check_parameters)
         self._wake = self.create_timer(0.25, self._tick,
@@ -188,8 +189,11 @@ class RigNode(Node):
             self.get_logger().warning(f"{message} (reported once)")
 
     def set_state(self, state: str, detail: str = "", **extra: Any) -> None:
-        self.state, self.detail = state, detail
-        self.publish_status(**extra)
+        """The state and what goes with it (``extra``), repeated in every status until the
+        next change: the status topic keeps one message, so a subscriber that misses the
+        change still reads it complete from the next one."""
+        self.state, self.detail, self.extra = state, detail, extra
+        self.publish_status()
 
     def publish_status(self, **extra: Any) -> None:
         counts = {"publishers": {p.topic_name: p.get_subscription_count()
@@ -201,11 +205,20 @@ class RigNode(Node):
                                     if not s.topic_name.startswith("/parameter_events")}}
         self.status_pub.publish(String(data=json.dumps(
             {"node": self.get_fully_qualified_name(), "state": self.state,
-             "detail": self.detail, **counts, **extra})))
+             "detail": self.detail, **counts, **self.extra, **extra})))
+
+    def destroy_node(self) -> None:
+        self._destroyed = True
+        self.destroy_timer(self._wake)
+        super().destroy_node()
 
     def _tick(self) -> None:
         """Wakes the executor regularly (so Python signal handlers run) and, while idle,
         republishes the status with the current endpoint counts."""
+        if getattr(self, "_destroyed", False):
+            # a node removed from an events executor and destroyed (the rig's recorder, after
+            # each run) may still get one timer event that was already queued
+            return
         if self.state != "running":
             self.publish_status()
         self.on_tick()
@@ -258,7 +271,7 @@ def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
         return 0
     except Interrupted as error:
         print(f"{label}: {error}", file=sys.stderr)
-        return 130
+        return 128 + (stop.result() if stop.done() else signal.SIGINT)
     except SmaError as error:
         print(f"{label}: error: {error}", file=sys.stderr)
         return 2

@@ -14,6 +14,7 @@ import json
 from collections import deque
 from pathlib import Path
 
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -38,17 +39,28 @@ class RecorderNode(RigNode):
             raise ValueError("recorder: parameter 'path' (the bag folder) is required")
         self.keep = keep
         self.writer: BagWriter | None = None
-        self.queues = {key: deque() for key in topics.RECORDED}
-        self.values = {key: [] for key in topics.RECORDED}
-        self.clock_times: list[int] = []
-        self.counts = dict.fromkeys(topics.RECORDED, 0)
         self.open(self.param("path"))
         for key, kind in MESSAGE_TYPES.items():
             self.create_subscription(kind, key, lambda raw, key=key: self.on_message(key, raw),
                                      DATA_QOS, raw=True)
         self.create_service(Trigger, "~/stop", self.on_stop)
 
+    def begin(self, path: str, run_config: dict | None = None) -> None:
+        """Finish the current bag and record into a new one at ``path`` (the rig's recorder
+        serves every run of a rig, one bag each)."""
+        self.close()
+        parameters = [Parameter("path", value=path)]
+        if run_config is not None:
+            parameters.append(Parameter("run_config", value=json.dumps(run_config)))
+        self.set_parameters(parameters)
+        self.open(path)
+
     def open(self, path: str) -> None:
+        self.error: str | None = None  # why writing stopped (disk full): the run fails with it
+        self.queues = {key: deque() for key in topics.RECORDED}
+        self.values = {key: [] for key in topics.RECORDED}
+        self.clock_times: list[int] = []
+        self.counts = dict.fromkeys(topics.RECORDED, 0)
         config = self.param("run_config")
         namespace = self.get_namespace()
         clock_topic = self.resolve_topic_name(topics.CLOCK)
@@ -56,14 +68,20 @@ class RecorderNode(RigNode):
                                 extra={"config": config} if config else None)
 
     def on_message(self, key: str, raw: bytes) -> None:
-        self.counts[key] += 1
-        if self.param("stamp") == "receipt":
-            self.write(key, self.get_clock().now().nanoseconds, raw)
+        if self.error:
             return
-        if key == topics.CLOCK:
-            self.clock_times.append(clock_ns_of(raw))
-        self.queues[key].append(raw)
-        self.flush()
+        self.counts[key] += 1
+        try:
+            if self.param("stamp") == "receipt":
+                self.write(key, self.get_clock().now().nanoseconds, raw)
+                return
+            if key == topics.CLOCK:
+                self.clock_times.append(clock_ns_of(raw))
+            self.queues[key].append(raw)
+            self.flush()
+        except OSError as error:  # disk full, file too large: one line, not a callback stack
+            self.error = f"{self.writer.file_path}: {error.strerror or error}"
+            self.get_logger().error(f"recording stopped: {self.error}")
 
     def flush(self) -> None:
         """Write every queued message whose step's clock tick has arrived."""
@@ -84,7 +102,11 @@ class RecorderNode(RigNode):
 
     def close(self) -> None:
         if self.writer is not None and not self.writer.closed:
-            self.writer.close()
+            try:
+                self.writer.close()
+            except OSError as error:  # the disk is still full: the file stays unfinished
+                self.error = self.error or f"{self.writer.file_path}: {error.strerror or error}"
+                return
             self.get_logger().info(f"bag written: {self.writer.folder} "
                                    f"({sum(self.writer.counts.values())} messages)")
 
