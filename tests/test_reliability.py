@@ -160,17 +160,16 @@ def test_a_refused_graph_run_starts_no_node_and_creates_nothing(tmp_path):
     assert (bag / "keep.txt").read_text() == "mine" and not (tmp_path / "bags").exists()
 
 
-def test_a_run_the_nodes_refuse_leaves_no_bag_folder(tmp_path):
-    """Refused by a node at start-up (not by the command line): one line, no bag folder, so
-    the same --bag can be used at once."""
+def test_a_run_that_fails_before_recording_leaves_no_bag_folder(tmp_path):
+    """No rig answers (nodes gone, wrong namespace): one line, no bag folder, so the same
+    --bag can be used at once."""
     bag = tmp_path / "run1"
-    command = Command(tmp_path, "rig", *FAST, "--amplitude", "20", "--bag", str(bag))
+    command = Command(tmp_path, "rig", *FAST, "--attach", "/nobody_here", "--timeout", "1",
+                      "--bag", str(bag))
     assert command.wait(180) == 2
     lines = command.error_lines()
-    assert len(lines) == 1 and "amplitude" in lines[0], lines
-    assert not bag.exists() and not command.nodes()
-    for folder in command.tmp.glob("sma_rig_logs_*"):
-        shutil.rmtree(folder)
+    assert len(lines) == 1 and "timed out after 1 s waiting for the plant" in lines[0], lines
+    assert not bag.exists() and command.leftover_temp() == []
 
 
 def test_graph_evaluations_never_replace_an_existing_bag_and_logs_go_after_a_clean_run(
