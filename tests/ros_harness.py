@@ -39,7 +39,9 @@ def ros(domain):
     rclpy.try_shutdown(context=context)
 
 
-def spin_until(executor, condition, timeout: float = 10.0, what: str = "condition") -> None:
+def spin_until(executor, condition, timeout: float = 60.0, what: str = "condition") -> None:
+    """Spin until ``condition()``; the default deadline is generous: node processes take
+    seconds to start (imports, cached kernels) and many more on a loaded machine."""
     deadline = time.monotonic() + timeout
     while not condition():
         if time.monotonic() > deadline:

@@ -198,7 +198,7 @@ def test_missing_controller_times_out_with_a_message(ros, start_node):
     spin_until(executor, start.service_is_ready, what="plant start service")
     future = start.call_async(Trigger.Request())
     spin_until(executor, future.done, what="start")
-    spin_until(executor, lambda: status and status[-1]["state"] == "failed", timeout=10,
+    spin_until(executor, lambda: status and status[-1]["state"] == "failed", timeout=60,
                what="the plant to give up")
     assert "no current for step 0" in status[-1]["detail"]
 
