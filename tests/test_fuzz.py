@@ -184,7 +184,7 @@ def check(command: str, line: list, capsys) -> None:
 
 
 @pytest.mark.parametrize("command", ["simulate", "optimise", "evaluate", "params"])
-@pytest.mark.timeout(300 + 2 * EXAMPLES)
+@pytest.mark.timeout(300 + 6 * EXAMPLES)  # an optimise line takes up to ~3 s under load
 @FUZZ
 @given(data=st.data())
 def test_fuzz_command(command, data, capsys):
