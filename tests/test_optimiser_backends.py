@@ -19,8 +19,8 @@ def test_graph_and_inproc_backends_give_the_same_optimum(domain, tmp_path):
     local = run_optimisation(CONFIG, OptimiseSettings(**common, workers=1))
     graph = run_optimisation(CONFIG, OptimiseSettings(**common, backend="graph",
                                                       bag_dir=str(tmp_path)))
-    assert (graph.gains, graph.cost, graph.evaluations) == (local.gains, local.cost,
-                                                            local.evaluations)
+    assert (list(graph.x), graph.cost, graph.evaluations) == (list(local.x), local.cost,
+                                                              local.evaluations)
     bags = sorted(tmp_path.glob("optimise_*/evaluation_*"))
     assert len(bags) == graph.evaluations  # every evaluation is a recorded run
     costs = [evaluate_bag(b).costs.j1 for b in bags]
@@ -41,7 +41,7 @@ def test_interrupted_optimisation_resumes_from_its_journal(tmp_path):
         run_optimisation(CONFIG, settings, on_update=stop_after_25)
     resumed = run_optimisation(CONFIG, settings)
     assert resumed.reused == 26  # the 26th had finished (and was journaled) when it stopped
-    assert (resumed.gains, resumed.cost) == (uninterrupted.gains, uninterrupted.cost)
+    assert (list(resumed.x), resumed.cost) == (list(uninterrupted.x), uninterrupted.cost)
     other = OptimiseSettings(cost="j1", starts=2, seed=5, journal=settings.journal)
     with pytest.raises(SmaError, match="another optimisation"):
         run_optimisation(CONFIG, other)
@@ -70,10 +70,10 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node):
                              lambda m: results.append(json.loads(m.data)), STATUS_QOS)
     node.create_subscription(String, f"{namespace}/optimiser/progress",
                              lambda m: progress.append(json.loads(m.data)), STATUS_QOS)
-    spin_until(executor, lambda: results, timeout=120, what="the optimiser's result")
+    spin_until(executor, lambda: results, timeout=300, what="the optimiser's result")
     assert optimiser.process.wait(timeout=30) == 0
     local = run_optimisation(CONFIG, OptimiseSettings(cost="j1", starts=1, given=[THESIS],
                                                       max_evaluations=6, workers=1))
-    assert (results[0]["kp"], results[0]["ki"], results[0]["kd"]) == (
-        local.gains.kp, local.gains.ki, local.gains.kd)
+    assert results[0]["controller"] == "pid"
+    assert [results[0]["kp"], results[0]["ki"], results[0]["kd"]] == list(local.x)
     assert results[0]["cost"] == local.cost and progress

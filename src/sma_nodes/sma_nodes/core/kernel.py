@@ -195,8 +195,7 @@ def plant_step(current, dt, rk4, w, p, plant, stairs, meta):
     return y
 
 
-@njit(RUN_SIGNATURE, cache=True)
-def run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant, stairs, meta,
+def _run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant, stairs, meta,
               y_out, temp_out, current_out):
     """Closed loop over samples 0..m-1 of a chunk: the controller ``step`` at sample j, then the
     plant to sample j+1. ``t_ns`` has m+1 entries. Writes current_out[j], y_out[j+1],
@@ -208,6 +207,9 @@ def run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant, 
 
     Returns the number of steps done: fewer than m only when the staircase needs more room
     (the caller grows it and calls again from there).
+
+    Compiled on first use (``kernel.run_steps``), so that the nodes, which take single steps,
+    do not load it at import.
     """
     m = len(t_ns) - 1
     capacity = len(stairs)
@@ -228,3 +230,13 @@ def controller(function):
     if CONTROLLER_SIGNATURE is None:
         return function
     return njit(CONTROLLER_SIGNATURE, cache=True)(function)
+
+
+def __getattr__(name: str):
+    """``run_steps``: ``_run_steps`` compiled with ``RUN_SIGNATURE`` (cached) on first use."""
+    if name == "run_steps":
+        function = (_run_steps if RUN_SIGNATURE is None
+                    else njit(RUN_SIGNATURE, cache=True)(_run_steps))
+        globals()["run_steps"] = function
+        return function
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
