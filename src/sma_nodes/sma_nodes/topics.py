@@ -13,14 +13,12 @@ import struct
 
 FLOAT64 = "std_msgs/msg/Float64"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
-STATUS_TYPE = "std_msgs/msg/String"
 
 REFERENCE = "reference"  # mm, reference generator -> controller
 CURRENT = "current"  # A, controller -> plant
 CONTRACTION = "contraction"  # mm, plant -> controller
 TEMPERATURE = "temperature"  # °C, plant
 CLOCK = "/clock"  # sim time, published by the plant in lockstep mode
-STATUS = "status"  # JSON run status of the plant (transient local, depth 1)
 
 SIGNALS = {REFERENCE: FLOAT64, CURRENT: FLOAT64, CONTRACTION: FLOAT64, TEMPERATURE: FLOAT64}
 RECORDED = {CLOCK: CLOCK_TYPE, **SIGNALS}

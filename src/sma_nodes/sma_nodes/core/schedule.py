@@ -19,6 +19,7 @@ import numpy as np
 from sma_nodes.core.params import _Validated
 from sma_nodes.core.reference import Reference
 from sma_nodes.core.schema import param
+from sma_nodes.errors import ParameterError
 
 # scheme name -> (variable step?, RK4 on fine steps?, RK4 on coarse steps?)
 SCHEMES: dict[str, tuple[bool, bool, bool]] = {
@@ -29,6 +30,7 @@ SCHEMES: dict[str, tuple[bool, bool, bool]] = {
     "rk4": (False, True, True),
 }
 CHUNK_STEPS = 1 << 16  # steps per chunk when streaming a run
+MAX_STEPS = 10_000_000  # a run's steps: bounds the grid a lockstep node holds (~160 MB)
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,22 @@ class Scheme(_Validated):
                         times, flags, pending = [], [], 0
         if pending:
             yield np.concatenate([[last_time], *times]), np.concatenate(flags)
+
+    def count_steps(self, reference: Reference) -> int:
+        """The number of steps of a run, without building its grid (a half period's pieces
+        depend only on its length, and a run's half periods have at most two lengths)."""
+        lengths, counts = np.unique(np.diff(reference.switch_times_ns()), return_counts=True)
+        return int(sum(int(c) * sum(p[2] for p in self.pieces(0, int(length)))
+                       for length, c in zip(lengths, counts)))
+
+    def check_steps(self, reference: Reference) -> int:
+        """The run's step count, or ParameterError if it exceeds ``MAX_STEPS`` (checked by every
+        entry point before anything starts: memory stays bounded)."""
+        steps = self.count_steps(reference)
+        if steps > MAX_STEPS:
+            raise ParameterError("steps", steps, f"must be <= {MAX_STEPS:,} (fewer cycles, a "
+                                 "shorter duration or a coarser step)")
+        return steps
 
     def grid(self, reference: Reference) -> tuple[np.ndarray, np.ndarray]:
         """The whole grid at once: ``(t_ns, rk4)`` with N+1 samples and N step flags."""

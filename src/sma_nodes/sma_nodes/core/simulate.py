@@ -52,6 +52,7 @@ class RunConfig:
             raise ParameterError("controller", self.controller,
                                  "must be a registered controller's parameters")
         controllers.spec_of(self.controller)
+        self.scheme.check_steps(self.reference)
 
     @property
     def controller_name(self) -> str:

@@ -51,8 +51,7 @@ class PlantNode(RigNode):
         self.get_logger().info(f"plant ready ({self.mode})")
 
     def validate(self, values: dict) -> None:
-        config.reference_from(values)
-        config.scheme_from(values)
+        config.scheme_from(values).check_steps(config.reference_from(values))
         config.limits_from(values)
         config.wire_from(values)
         config.surface_from(values)

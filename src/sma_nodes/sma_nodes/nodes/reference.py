@@ -42,15 +42,14 @@ class ReferenceNode(RigNode):
         self.get_logger().info(f"reference ready ({self.mode}): {self.reference}")
 
     def validate(self, values: dict) -> None:
-        config.reference_from(values)
-        config.scheme_from(values)
+        config.scheme_from(values).check_steps(config.reference_from(values))
 
     def rebuild(self) -> None:
         """The reference and, for lockstep, its values on the run's grid."""
         values = self.current_values()
         self.reference = config.reference_from(values)
         self.t_ns, _ = config.scheme_from(values).grid(self.reference)
-        self.r = self.reference.values(self.t_ns).tolist()
+        self.r = self.reference.values(self.t_ns)
         self.k = 0
 
     def on_reset(self, _request, response):
@@ -76,9 +75,9 @@ class ReferenceNode(RigNode):
             self.get_logger().error(self.detail)
             return
         if k == 0:
-            self.pub.publish(topics.float64_payload(self.r[0]))
+            self.pub.publish(topics.float64_payload(float(self.r[0])))
         if k + 1 < len(self.r):
-            self.pub.publish(topics.float64_payload(self.r[k + 1]))
+            self.pub.publish(topics.float64_payload(float(self.r[k + 1])))
         self.k = k + 1
 
     def realtime_step(self) -> None:
