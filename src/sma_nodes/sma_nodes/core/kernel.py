@@ -224,6 +224,33 @@ def _run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant,
     return m
 
 
+_BOUND: dict = {}
+
+
+def first_class(step):
+    """``step`` as ``run_steps`` takes it: compiled, a first-class function object whose
+    address is looked up once (numba's Wrapper Address Protocol) - passing the dispatcher itself
+    costs a signature lookup on every call, ~0.1 ms, as long as a short run; interpreted, the
+    function itself."""
+    if not HAVE_NUMBA or CONTROLLER_SIGNATURE is None:
+        return step
+    bound = _BOUND.get(step)
+    if bound is None:
+        from numba.experimental.function_type import _get_wrapper_address
+
+        class Bound(types.WrapperAddressProtocol):
+            address = _get_wrapper_address(step, CONTROLLER_SIGNATURE)
+
+            def __wrapper_address__(self) -> int:
+                return self.address
+
+            def signature(self):
+                return CONTROLLER_SIGNATURE
+
+        bound = _BOUND[step] = Bound()
+    return bound
+
+
 def controller(function):
     """Compile a controller's step function with ``CONTROLLER_SIGNATURE`` (cached), so that
     ``run_steps`` can take it as a first-class function; interpreted without numba."""
