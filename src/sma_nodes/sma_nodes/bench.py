@@ -78,6 +78,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
                    parallel_runs_per_s=len(grid) / parallel)
     log(f"runs: {len(grid) / serial:.0f}/s serial, {len(grid) / parallel:.0f}/s parallel")
 
+    figures.update(_cluster_figures(cost, default_workers(), log))
     figures.update(_bag_figures(log))
     figures.update(_graph_figures(log))
     if not quick:
@@ -93,6 +94,29 @@ def run_bench(quick: bool = False, log=print) -> dict:
         log(f"1 h run: {hour['steps']} steps, peak RSS {hour['peak_rss_mb']:.0f} MB "
             f"(10 min run: {short['peak_rss_mb']:.0f} MB)")
     return figures
+
+
+def _cluster_figures(cost, workers: int, log) -> dict:
+    """Runs/s on the local pool and on a Dask LocalCluster of as many worker processes, the
+    same 240 runs measured alternately (best of 2 each), both engines started and warm."""
+    from sma_nodes.core.cluster import DaskPool
+    from sma_nodes.core.parallel import RunPool
+
+    grid = [Gains(1.0 + 0.05 * k, 0.5, 0.1 * (k % 7)) for k in range(240)]
+    best = {"pool": float("inf"), "cluster": float("inf")}
+    with RunPool(workers) as pool, DaskPool(f"local:{workers}") as cluster:
+        engines = {"pool": pool, "cluster": cluster}
+        for engine in engines.values():
+            list(engine.map(cost, grid[:4 * workers]))
+        for _ in range(2):
+            for name, engine in engines.items():
+                best[name] = min(best[name],
+                                 best_time(lambda e=engine: list(e.map(cost, grid)), 1))
+    pool_rate, cluster_rate = len(grid) / best["pool"], len(grid) / best["cluster"]
+    log(f"runs: {pool_rate:.0f}/s on the local pool, {cluster_rate:.0f}/s on a local Dask "
+        f"cluster ({workers} workers each): {cluster_rate / pool_rate:.0%}")
+    return {"pool_runs_per_s": pool_rate, "cluster_runs_per_s": cluster_rate,
+            "cluster_to_pool": cluster_rate / pool_rate}
 
 
 def _bag_figures(log) -> dict:

@@ -255,7 +255,8 @@ def optimise_settings(args: argparse.Namespace, config: RunConfig):
         max_evaluations=args.max_evaluations, backend=getattr(args, "backend", "inproc"),
         journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
         executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0),
-        rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None)
+        rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None,
+        cluster=getattr(args, "cluster", None))
 
 
 def tune_dimension(spec: str):
@@ -318,6 +319,11 @@ def cmd_optimise(args: argparse.Namespace) -> int:
     if args.tune:
         raise UsageError("--tune tunes a foreign controller's parameters: add --controller "
                          "external (a registered controller's parameters are tuned without it)")
+    if args.frequencies or args.population or args.population_samples is not None:
+        return cmd_robust(args)
+    if args.cluster and (args.journal or args.backend == "graph"):
+        raise UsageError(f"--cluster {args.cluster} runs the starts in process on the cluster: "
+                         "drop --journal / --backend graph (or give --frequencies)")
     config = config_from_args(args, with_controller=False)
     report = ((lambda text: None) if args.json else
               (lambda text: print(text, file=sys.stderr, flush=True)))
@@ -329,6 +335,62 @@ def cmd_optimise(args: argparse.Namespace) -> int:
         print(f"best {config.controller_name}: {values}; {args.cost.upper()} = "
               f"{summary['cost']:.6g}, e_n = {summary['normalized']:.6g} "
               f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s)")
+    return 0
+
+
+def float_list(option: str, text: str | None) -> tuple[float, ...]:
+    if not text:
+        return ()
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
+
+
+def cmd_robust(args: argparse.Namespace) -> int:
+    """A robust optimisation over a band of frequencies and a sampled wire population."""
+    from dataclasses import asdict
+
+    from sma_nodes.core.robust import Population, RobustSettings, load_population, robust_study
+    from sma_nodes.core.tracking import study_pool
+    from sma_nodes.robust_report import format_table, plot_robust
+
+    if args.backend == "graph":
+        raise UsageError("--frequencies/--population run in process or on --cluster, not "
+                         "through --backend graph")
+    if args.plot and Path(args.plot).exists():
+        raise UsageError(f"--plot {args.plot} exists: not overwritten (choose another path)")
+    config = config_from_args(args, with_controller=False)
+    if config.reference.kind != "square":
+        raise UsageError("--frequencies/--population need a square wave, not a step")
+    given = tuple(tuple(float(v) for v in x) for x in optimise_settings(args, config).given)
+    settings = RobustSettings(
+        float_list("--frequencies", args.frequencies) or (config.reference.frequency,),
+        cost=args.cost, aggregate=args.aggregate,
+        weights=float_list("--weights", args.weights) or None, risk=args.risk,
+        seed=args.seed,
+        samples=16 if args.population_samples is None else args.population_samples,
+        starts=args.starts, given=given, method=args.method,
+        max_evaluations=args.max_evaluations, compare=not args.robust_only)
+    population = load_population(args.population) if args.population else Population()
+    # the journal is of one problem; more (or other) starts reuse the searches it holds
+    problem = {k: v for k, v in asdict(settings).items() if k not in ("starts", "given",
+                                                                      "compare")}
+    header = {"settings": problem, "config": config.describe(),
+              "population": population.describe()}
+    with study_pool(args.cluster, args.workers, args.journal, header,
+                    progress=not args.json) as pool:
+        result = robust_study(config, settings, population, pool)
+        reused = pool.reused
+    summary = {**result.summary(), "reused_from_journal": reused}
+    if args.plot:
+        summary["plot"] = str(plot_robust(result, args.plot))
+    if args.json:
+        print_json(summary)
+    else:
+        print(format_table(result))
+        print(f"{result.runs:,} runs in {result.wall_time_s:.1f} s"
+              + (f"; plot: {summary['plot']}" if args.plot else ""))
     return 0
 
 
@@ -360,11 +422,6 @@ def cmd_study(args: argparse.Namespace) -> int:
     if not args.force:
         check_new_folder(args.out, "--out")
 
-    def progress(row, result) -> None:
-        if not args.json:
-            print(f"  {row.cost.upper()} {row.frequency}: start done, cost {result.cost:.6g}",
-                  file=sys.stderr, flush=True)
-
     names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
     if not names or len(set(names)) != len(names):
         raise UsageError(f"--controllers {args.controllers}: a comma-separated list of "
@@ -374,10 +431,16 @@ def cmd_study(args: argparse.Namespace) -> int:
     for name in names:
         controllers.get(name)
     model = config_from_args(args, with_controller=False) if args.wire_file else None
-    study = run_study(starts=args.starts, seed=args.seed, cycles=args.cycles,
-                      workers=args.workers, e_star=e_star, progress=progress,
-                      controllers=names, wire=model.wire if model else None,
-                      surface=model.surface if model else None)
+    from sma_nodes.core.tracking import study_pool
+
+    header = {"study": {"starts": args.starts, "seed": args.seed, "cycles": args.cycles,
+                        "controllers": list(names), "wire": args.wire_file}}
+    with study_pool(args.cluster, args.workers, args.journal, header,
+                    progress=not args.json) as pool:
+        study = run_study(starts=args.starts, seed=args.seed, cycles=args.cycles,
+                          e_star=e_star, controllers=names, pool=pool,
+                          wire=model.wire if model else None,
+                          surface=model.surface if model else None)
     report = write_report(study, Path(args.out), cycles=args.cycles)
     pid = study.rows_of("pid")
     summary = {"report": str(report), "wall_time_s": study.wall_time_s, "runs": study.runs,
@@ -592,8 +655,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="--controller external: a double parameter of the node to tune, "
                      "within [LOW, HIGH] (scale linear or log0; repeatable; --start then "
                      "takes the values in this order)")
-    opt.add_argument("--journal", metavar="PATH", help="record every evaluation; an "
-                     "interrupted optimisation resumes from it")
+    opt.add_argument("--journal", metavar="PATH", help="record every evaluation (robust: "
+                     "every finished search); an interrupted optimisation resumes from it")
+    add_cluster_argument(opt)
+    add_robust_arguments(opt)
     opt.add_argument("--json", action="store_true")
     opt.set_defaults(handler=cmd_optimise)
 
@@ -611,6 +676,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="controllers to optimise and compare side by side, e.g. "
                     "pid,sliding-mode,inverse-pid (default pid)")
     st.add_argument("--wire", metavar="FILE", dest="wire_file", help="wire file to study")
+    st.add_argument("--journal", metavar="PATH", help="record every finished task; a stopped "
+                    "study run again with it resumes where it was")
+    add_cluster_argument(st)
     st.add_argument("--json", action="store_true")
     st.set_defaults(handler=cmd_study, controller="pid", step=False, set=[])
 
@@ -705,6 +773,34 @@ def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--namespace", metavar="NS",
                        help="--controller external: plant and reference start under NS, where "
                        "your controller runs (default /rig)")
+
+
+def add_cluster_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cluster", metavar="ADDRESS",
+                        help="run on Dask: local:N (a local cluster of N worker processes) "
+                        "or tcp://HOST:PORT (a scheduler started with 'dask scheduler')")
+
+
+def add_robust_arguments(parser: argparse.ArgumentParser) -> None:
+    from sma_nodes.core.robust import AGGREGATES, RISKS
+
+    group = parser.add_argument_group("robust: a band of frequencies, a population of wires")
+    group.add_argument("--frequencies", metavar="F1,F2,...",
+                       help="the band, Hz (default: --frequency)")
+    group.add_argument("--aggregate", choices=AGGREGATES, default="mean",
+                       help="of e_n over the band, per wire")
+    group.add_argument("--weights", metavar="W1,W2,...", help="--aggregate weighted: one "
+                       "weight a frequency")
+    group.add_argument("--population", metavar="FILE", help="a population file (tolerances) "
+                       "or a fitted wire file (its standard errors); default: the thesis's "
+                       "wire, diameter +-5 %%, convection +-20 %%, ambient 20-30 °C")
+    group.add_argument("--population-samples", type=int, metavar="N",
+                       help="wires drawn (seeded by --seed; default 16)")
+    group.add_argument("--risk", default="mean", help=f"over the wires: {RISKS}")
+    group.add_argument("--robust-only", action="store_true", help="skip the nominal and "
+                       "per-frequency optima it is compared with")
+    group.add_argument("--plot", metavar="PNG", help="e_n against frequency for the robust "
+                       "and the nominal controller, with the population's band")
 
 
 def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:

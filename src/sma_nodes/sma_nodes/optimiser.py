@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_nodes.core import ControllerParams, RunConfig
+from sma_nodes.core.cluster import make_pool
 from sma_nodes.core.optimise import (
     MAX_EVALUATIONS,
     METHODS,
@@ -23,7 +24,7 @@ from sma_nodes.core.optimise import (
     optimise,
     starting_points,
 )
-from sma_nodes.core.parallel import RunPool, check_workers
+from sma_nodes.core.parallel import check_workers
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError
@@ -43,6 +44,7 @@ class OptimiseSettings:
     journal: str | None = None
     bag_dir: str = "bags"
     workers: int | None = None
+    cluster: str | None = None  # a Dask cluster (core.cluster) instead of the local pool
     executor: str = "events"
     timeout: float = 10.0
     rig_namespace: str | None = None  # graph: attach to running nodes instead of starting them
@@ -171,7 +173,7 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
         else:
             evaluate = RunCost(config, settings.cost)
             if not settings.journal and on_update is None:
-                pool = stack.enter_context(RunPool(settings.workers))
+                pool = stack.enter_context(make_pool(settings.cluster, settings.workers))
         if journal is not None:
             journal.evaluate = evaluate
             evaluate = journal

@@ -14,6 +14,7 @@ random points of their search space.
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -160,8 +161,10 @@ def run_study(starts: int = 8, seed: int = 1, cycles: int = 5, scheme: Scheme | 
               e_star: dict[str, float] | None = None, landscape_points: int = 25,
               costs: tuple[str, ...] = ("j1", "j2", "j3"),
               controllers: tuple[str, ...] = ("pid",), wire: Wire | None = None,
-              surface: FodSurface | None = None, progress=None) -> StudyResult:
-    """The study for every controller in ``controllers`` (registry names)."""
+              surface: FodSurface | None = None, progress=None, pool=None) -> StudyResult:
+    """The study for every controller in ``controllers`` (registry names); on ``pool`` (any
+    pool: ``RunPool``, ``DaskPool``, ``TrackedPool``) when given, else on a local pool of
+    ``workers`` processes."""
     began = time.perf_counter()
     scheme = scheme or Scheme()
     wire, surface = wire or Wire(), surface or FodSurface()
@@ -175,7 +178,7 @@ def run_study(starts: int = 8, seed: int = 1, cycles: int = 5, scheme: Scheme | 
             first = row.thesis_gains if spec.name == "pid" else spec.params()
             for start in starting_points(space, starts, seed + index, [first.vector()]):
                 tasks.append((row, first, start))
-    with RunPool(workers) as pool:
+    with nullcontext(pool) if pool is not None else RunPool(workers) as pool:
         found: dict[tuple[str, Row], list[StartResult]] = {
             (spec.name, row): [] for spec in specs for row in rows}
         task = _Task(cycles, scheme, max_evaluations, wire, surface)

@@ -40,17 +40,22 @@ class WireFile:
         return document
 
 
-def load_wire(path: str | Path) -> WireFile:
-    """Read and validate a wire file."""
+def read_yaml(path: Path, what: str) -> object:
+    """The YAML document at ``path``, or one line naming the file (``what``: its kind)."""
     import yaml
 
-    path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as error:
-        raise SmaError(f"{path}: cannot read the wire file ({error.strerror})") from None
+        raise SmaError(f"{path}: cannot read the {what} ({error.strerror})") from None
     except (yaml.YAMLError, UnicodeDecodeError) as error:
-        raise SmaError(f"{path}: not a YAML wire file ({type(error).__name__})") from None
+        raise SmaError(f"{path}: not a YAML {what} ({type(error).__name__})") from None
+
+
+def load_wire(path: str | Path) -> WireFile:
+    """Read and validate a wire file."""
+    path = Path(path)
+    document = read_yaml(path, "wire file")
     if not isinstance(document, dict):
         raise SmaError(f"{path}: a wire file is a mapping with 'wire' and/or 'surface' "
                        f"groups, got {type(document).__name__}")
