@@ -83,9 +83,9 @@ def test_the_thesis_study_on_the_cluster_equals_the_local_pool(cluster):
     kwargs = dict(starts=1, seed=1, cycles=1, max_evaluations=20, costs=("j1",),
                   landscape_points=4)
     local, remote = run_study(workers=2, **kwargs), run_study(pool=cluster, **kwargs)
-    assert [(r.gains, r.normalized) for r in local.rows] == [
-        (r.gains, r.normalized) for r in remote.rows]
-    assert np.array_equal(local.cross["j1"], remote.cross["j1"])
+    assert [(r.params, r.normalized) for r in local.rows] == [
+        (r.params, r.normalized) for r in remote.rows]
+    assert np.array_equal(local.cross["pid"]["j1"], remote.cross["pid"]["j1"])
     assert np.array_equal(local.landscape["values"], remote.landscape["values"])
 
 

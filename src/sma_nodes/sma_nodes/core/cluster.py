@@ -121,11 +121,14 @@ class DaskPool:
         return self._gather(futures)
 
     def _gather(self, futures: list) -> Iterator[Any]:
+        done = 0
         try:
             for future in futures:
                 yield from future.result()
+                done += 1
         finally:
-            self.client.cancel(futures)
+            if done < len(futures):  # stopped early (an error, or the caller stopped)
+                self.client.cancel(futures[done:])
 
     def close(self) -> None:
         client, cluster = getattr(self, "client", None), self._cluster
