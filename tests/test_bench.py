@@ -10,7 +10,14 @@ def test_bench_quick_reports_the_figures(domain):
     figures = json.loads(out.stdout)
     for key in ("scalar_steps_per_s", "first_call_s", "parallel_runs_per_s",
                 "graph_steps_per_s_single", "graph_steps_per_s_events",
-                "mcap_write_msgs_per_s", "mcap_read_msgs_per_s"):
+                "mcap_write_msgs_per_s", "mcap_read_msgs_per_s", "plain_python_steps_per_s",
+                "graph_steps_per_s_composed", "pingpong_round_trips_per_s",
+                "pingpong_round_trips_per_s_composed", "graph_events_to_pingpong"):
         assert figures[key] > 0, key
+    for key in ("realtime_1khz", "realtime_1khz_timer", "realtime_1khz_composed"):
+        realtime = figures[key]
+        assert 0.0 <= realtime["answered_fraction"] <= 1.0, key
+        assert realtime["p99_period_error_ms"] >= 0.0 and realtime["steps"] > 0, key
+        assert abs(realtime["drift"]) < 1e-6, key  # integrates over the wall time that passed
     assert figures["scalar_steps"] == 19_000
     assert "study_wall_s" not in figures and "peak_rss_mb_1h" not in figures

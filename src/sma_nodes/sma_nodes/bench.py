@@ -34,6 +34,20 @@ print(json.dumps({"steps": result.steps, "wall_time_s": result.wall_time_s,
 """
 
 
+_PLAIN = """
+import json, time
+from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
+from sma_nodes.core.kernel import HAVE_NUMBA
+config = RunConfig(SquareWave(0.05, 5), Gains(7.9383, 4.4434, 2.0528))
+best = float("inf")
+for _ in range(3):
+    began = time.perf_counter()
+    steps = simulate(config).steps
+    best = min(best, time.perf_counter() - began)
+print(json.dumps({"steps_per_s": steps / best, "compiled": HAVE_NUMBA}))
+"""
+
+
 def _python(code: str, *args: str, **env: str) -> dict:
     out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
                          check=True, timeout=1800, env={**os.environ, **env})
@@ -55,13 +69,20 @@ def run_bench(quick: bool = False, log=print) -> dict:
     from sma_nodes.core.simulate import RunCost
 
     figures: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-                                f"Python {platform.python_version()}", "numba": HAVE_NUMBA}
+                                f"Python {platform.python_version()}", "numba": HAVE_NUMBA,
+               # a shared machine: the load it was measured under (1, 5, 15 min)
+               "load_average_start": list(os.getloadavg())}
     simulate(SCALAR)
     steps = simulate(SCALAR).steps
     run_s = best_time(lambda: simulate(SCALAR), 30)
     figures.update(scalar_run_ms=run_s * 1e3, scalar_steps=steps,
                    scalar_steps_per_s=steps / run_s)
-    log(f"scalar: {steps} steps in {run_s * 1e3:.2f} ms")
+    plain = _python(_PLAIN, NUMBA_DISABLE_JIT="1")  # the same kernel source, interpreted
+    figures.update(plain_python_steps_per_s=plain["steps_per_s"],
+                   compiled_to_plain_python=figures["scalar_steps_per_s"] / plain["steps_per_s"])
+    log(f"scalar: {steps} steps in {run_s * 1e3:.2f} ms ({steps / run_s / 1e6:.1f} M steps/s; "
+        f"plain Python {plain['steps_per_s'] / 1e3:.0f} k steps/s: "
+        f"{figures['compiled_to_plain_python']:.0f}x)")
     with tempfile.TemporaryDirectory() as cache:
         cold = _python(_FIRST_CALL, NUMBA_CACHE_DIR=cache)
         warm = _python(_FIRST_CALL, NUMBA_CACHE_DIR=cache)
@@ -80,6 +101,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
 
     figures.update(_bag_figures(log))
     figures.update(_graph_figures(log))
+    figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
     if not quick:
         from sma_nodes.core.study import run_study
 
@@ -92,6 +114,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
                        steps_1h=hour["steps"], wall_1h_s=hour["wall_time_s"])
         log(f"1 h run: {hour['steps']} steps, peak RSS {hour['peak_rss_mb']:.0f} MB "
             f"(10 min run: {short['peak_rss_mb']:.0f} MB)")
+    figures["load_average_end"] = list(os.getloadavg())
     return figures
 
 
@@ -113,13 +136,163 @@ def _bag_figures(log) -> dict:
 
 
 def _graph_figures(log) -> dict:
+    """Lockstep steps/s through the graph - node processes with either executor, and the
+    composed rig - next to the bare rclpy round trip measured in the same run (a lockstep
+    step is five messages, so the round trip bounds it)."""
+    from sma_nodes.compose import ComposedRig
     from sma_nodes.rig import Rig
 
     figures = {}
     config = RunConfig(SquareWave(0.25, 4), Gains(1.1477, 0.4265, 1.346))  # 8,800 steps
-    for executor in ("single", "events"):
-        with Rig(config, executor=executor) as rig:
+    for key, make in (("single", lambda: Rig(config, executor="single")),
+                      ("events", lambda: Rig(config, executor="events")),
+                      ("composed", lambda: ComposedRig(config))):
+        with make() as rig:
+            before = _cpu_seconds(rig)
             result = rig.run()
-        figures[f"graph_steps_per_s_{executor}"] = result.steps / result.wall_time_s
-        log(f"graph ({executor}): {result.steps / result.wall_time_s:.0f} steps/s")
+            after = _cpu_seconds(rig)
+        figures[f"graph_steps_per_s_{key}"] = result.steps / result.wall_time_s
+        figures[f"graph_cpu_us_per_step_{key}"] = {
+            name: (after[name] - before[name]) / result.steps * 1e6 for name in after}
+        log(f"graph ({key}): {result.steps / result.wall_time_s:.0f} steps/s, CPU per step "
+            + ", ".join(f"{name} {us:.0f} us" for name, us in
+                        figures[f"graph_cpu_us_per_step_{key}"].items()))
+    figures["pingpong_round_trips_per_s"] = pingpong()
+    figures["pingpong_round_trips_per_s_composed"] = pingpong(composed=True)
+    figures["graph_events_to_pingpong"] = (figures["graph_steps_per_s_events"]
+                                           / figures["pingpong_round_trips_per_s"])
+    log(f"ping-pong: {figures['pingpong_round_trips_per_s']:.0f} round trips/s across "
+        f"processes, {figures['pingpong_round_trips_per_s_composed']:.0f} in one; the process "
+        f"rig runs at {figures['graph_events_to_pingpong']:.2f}x the cross-process rate")
     return figures
+
+
+def _cpu_seconds(rig) -> dict[str, float]:
+    """CPU time (user + system) so far of this process (client and recorder, and a composed
+    rig's nodes) and of each node process (from /proc)."""
+    times = {"this_process": time.process_time()}
+    ticks = os.sysconf("SC_CLK_TCK")
+    for name, process in rig.processes.items():
+        try:
+            fields = Path(f"/proc/{process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        times[name] = (int(fields[11]) + int(fields[12])) / ticks
+    return times
+
+
+def _realtime_figures(log, seconds: float) -> dict:
+    """``seconds`` of a 1 kHz realtime run through the node processes, paced by the plant's
+    timing thread and by an rclpy timer, and the composed rig with the timing thread."""
+    from sma_nodes.core import Scheme, Step
+    from sma_nodes.rig import run_realtime
+
+    config = RunConfig(Step(seconds), SCALAR.gains, Scheme("fd", dt=1e-3))
+    figures = {}
+    for key, timing, compose in (("realtime_1khz", "thread", False),
+                                 ("realtime_1khz_timer", "timer", False),
+                                 ("realtime_1khz_composed", "thread", True)):
+        with tempfile.TemporaryDirectory() as folder:
+            stats = run_realtime(config, Path(folder) / "run", timing=timing,
+                                 compose=compose)["realtime"]
+        figures[key] = {"seconds": seconds, "timing": timing, "composed": compose,
+                        "answered_fraction": stats["answered_fraction"],
+                        "p99_period_error_ms": stats["period_error"]["p99_ms"],
+                        "max_period_error_ms": stats["period_error"]["max_ms"],
+                        "p99_answer_latency_ms": stats["answer_latency"]["p99_ms"],
+                        "missed": stats["missed"], "late": stats["late"],
+                        "steps": stats["steps"], "drift": stats["drift"]}
+        log(f"{key}: answered {(stats['answered_fraction'] or 0) * 100:.2f} %, period error "
+            f"p99 {stats['period_error']['p99_ms'] or 0:.3f} ms, {stats['missed']} missed, "
+            f"drift {stats['drift'] or 0:.1e}")
+    return figures
+
+
+_ECHO = """
+import sys, rclpy
+from std_msgs.msg import Float64
+from sma_nodes.nodes.base import DATA_QOS, make_executor
+rclpy.init()
+node = rclpy.create_node("echo", namespace=sys.argv[1])
+pub = node.create_publisher(Float64, "pong", DATA_QOS)
+node.create_subscription(Float64, "ping", pub.publish, DATA_QOS, raw=True)
+executor = make_executor("events")
+executor.add_node(node)
+never = rclpy.task.Future()
+try:
+    while rclpy.ok():  # the events executor's spin() serves nothing without a timeout
+        executor.spin_until_future_complete(never, timeout_sec=1.0)
+except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+    pass
+"""
+
+
+def pingpong(count: int = 5000, composed: bool = False, timeout: float = 60.0) -> float:
+    """Round trips per second of one raw Float64 each way between two rclpy nodes (events
+    executor, the rig's QoS): in two processes, or (``composed``) in this one. The bound of
+    a lockstep rig, whose step is five such messages."""
+    import signal
+
+    import rclpy
+
+    from sma_nodes.nodes.base import DATA_QOS, make_executor
+
+    namespace = f"/pingpong_{os.getpid()}_{time.monotonic_ns()}"
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    echo = None
+    try:
+        node = rclpy.create_node("ping", namespace=namespace, context=context)
+        executor = make_executor("events", context)
+        executor.add_node(node)
+        from std_msgs.msg import Float64
+
+        if composed:
+            other = rclpy.create_node("echo", namespace=namespace, context=context)
+            back = other.create_publisher(Float64, "pong", DATA_QOS)
+            other.create_subscription(Float64, "ping", back.publish, DATA_QOS, raw=True)
+            executor.add_node(other)
+        else:
+            echo = subprocess.Popen([sys.executable, "-c", _ECHO, namespace],
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+        publisher = node.create_publisher(Float64, "ping", DATA_QOS)
+        done = rclpy.task.Future()
+        state = {"n": 0, "warm": False}
+        payload, warm_up = b"\x00\x01\x00\x00" + bytes(8), b"\x00\x01\x00\x00" + bytes(7) + b"\x01"
+
+        def on_pong(raw: bytes) -> None:
+            if raw == warm_up:
+                state["warm"] = True
+                return
+            state["n"] += 1
+            if state["n"] == count and not done.done():
+                done.set_result(time.perf_counter())
+            elif state["n"] < count:
+                publisher.publish(payload)
+
+        node.create_subscription(Float64, "pong", on_pong, DATA_QOS, raw=True)
+        deadline = time.monotonic() + timeout
+        while not state["warm"]:  # until both directions are matched
+            if time.monotonic() > deadline:
+                raise TimeoutError("ping-pong: the echo node never answered")
+            if publisher.get_subscription_count():
+                publisher.publish(warm_up)
+            executor.spin_once(timeout_sec=0.05)
+        quiet = time.monotonic() + 0.3
+        while time.monotonic() < quiet:  # the last warm-up answers
+            executor.spin_once(timeout_sec=0.05)
+        began = time.perf_counter()
+        publisher.publish(payload)
+        executor.spin_until_future_complete(done, timeout_sec=timeout)
+        if not done.done():
+            raise TimeoutError(f"ping-pong: {state['n']} of {count} round trips in {timeout} s")
+        return count / (done.result() - began)
+    finally:
+        if echo is not None:
+            echo.send_signal(signal.SIGINT)
+            try:
+                echo.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                echo.kill()
+                echo.wait()
+        rclpy.try_shutdown(context=context)

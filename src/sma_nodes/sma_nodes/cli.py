@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sma_nodes.core import RunConfig
+from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import SmaError
 
 EXIT_USAGE = 2
@@ -175,7 +176,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     check_attach(args)
     summary = run_job(config_from_args(args), args.backend, args.bag, args.csv, args.executor,
-                      args.timeout, args.attach)
+                      args.timeout, args.attach, args.compose)
     if args.json:
         print_json(summary)
     else:
@@ -230,7 +231,8 @@ def optimise_settings(args: argparse.Namespace, config: RunConfig):
         max_evaluations=args.max_evaluations, backend=getattr(args, "backend", "inproc"),
         journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
         executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0),
-        rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None)
+        rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None,
+        compose=getattr(args, "compose", False))
 
 
 def cmd_optimise(args: argparse.Namespace) -> int:
@@ -260,7 +262,7 @@ def cmd_main(args: argparse.Namespace) -> int:
 
     config = config_from_args(args, with_controller=False)
     lines, agree = main_job(config, optimise_settings(args, config), args.bag_dir,
-                            args.executor, args.timeout, args.attach,
+                            args.executor, args.timeout, args.attach, args.compose,
                             lambda text: print(text, flush=True))
     print("\n".join(lines))
     return 0 if agree else 1
@@ -459,6 +461,16 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--csv", metavar="PATH")
     rig.add_argument("--bag", metavar="PATH", help="bag folder (default bags/rig_<time>)")
     add_graph_arguments(rig)
+    realtime = rig.add_argument_group("real time")
+    realtime.add_argument("--realtime", action="store_true",
+                          help="run on the wall clock (mode:=realtime) at the scheme's dt and "
+                          "report the period statistics instead of a lockstep run's costs")
+    realtime.add_argument("--timing", choices=TIMINGS, default="thread",
+                          help="what paces the plant: a thread sleeping to absolute deadlines "
+                          "(clock_nanosleep) or an rclpy timer")
+    realtime.add_argument("--priority", type=int, default=0, metavar="1-99",
+                          help="SCHED_FIFO priority of the plant's timing thread (needs the "
+                          "privilege; default 0: normal scheduling)")
     rig.set_defaults(handler=cmd_rig, backend="graph")
 
     par = commands.add_parser("params", help="a ROS 2 parameters file that sets plant, "
@@ -606,6 +618,10 @@ def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--attach", metavar="NAMESPACE",
                        help="run on plant/controller/reference nodes already running under "
                        "NAMESPACE (started with the run's parameters) instead of starting them")
+    group.add_argument("--compose", action="store_true",
+                       help="run plant, controller, reference and recorder as nodes of this one "
+                       "process on one executor (as a component container would) instead of "
+                       "node processes")
 
 
 def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
@@ -642,7 +658,49 @@ def cmd_rig(args: argparse.Namespace) -> int:
 
     if not args.bag:
         args.bag = str(Path("bags") / time.strftime("rig_%Y%m%d_%H%M%S"))
+    if args.realtime:
+        return cmd_realtime(args)
     return cmd_simulate(args)
+
+
+def cmd_realtime(args: argparse.Namespace) -> int:
+    from sma_nodes.rig import run_realtime
+
+    if args.attach:
+        raise UsageError("--realtime starts its own nodes: it cannot --attach")
+    if not 0 <= args.priority <= 99:
+        raise UsageError(f"--priority {args.priority}: must be in [0, 99]")
+    config = config_from_args(args)
+    summary = run_realtime(config, args.bag, timing=args.timing, priority=args.priority,
+                           executor=args.executor, timeout=args.timeout, compose=args.compose)
+    if args.json:
+        print_json(summary)
+    else:
+        print(format_realtime(summary))
+    return 0
+
+
+def format_realtime(summary: dict) -> str:
+    stats = summary["realtime"]
+
+    def line(name: str, figures: dict) -> str:
+        if figures["p50_ms"] is None:
+            return f"{name:22s} -"
+        return (f"{name:22s} p50 {figures['p50_ms']:.3f} ms, p99 {figures['p99_ms']:.3f} ms, "
+                f"max {figures['max_ms']:.3f} ms")
+
+    answered = stats["answered_fraction"]
+    return "\n".join([
+        f"realtime run at {stats['period_nominal_ms']:g} ms ({summary['timing']}), "
+        f"{stats['steps']} steps in {stats['wall_s']:.3f} s wall, {stats['sim_s']:.3f} s sim "
+        f"(drift {stats['drift'] or 0:.2e})",
+        line("step period", stats["period"]), line("period error", stats["period_error"]),
+        line("answer latency", stats["answer_latency"]),
+        f"{'answered in time':22s} {stats['answered']} of {stats['steps']} "
+        f"({(answered or 0) * 100:.2f} %)",
+        f"{'missed deadlines':22s} {stats['missed']}; late steps {stats['late']} "
+        f"(> 10 % of a period)",
+        f"bag: {summary['bag']}"])
 
 
 def load_plugins(argv: Sequence[str]) -> None:

@@ -41,8 +41,9 @@ def run_summary(config: RunConfig, result, backend: str) -> dict:
 
 def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
             csv: str | None = None, executor: str = "events", timeout: float = 10.0,
-            attach: str | None = None) -> dict:
-    """One run, streamed to a CSV file and/or recorded to a bag; its summary."""
+            attach: str | None = None, compose: bool = False) -> dict:
+    """One run, streamed to a CSV file and/or recorded to a bag; its summary (``compose``:
+    through the graph on a composed rig)."""
     sinks: list[Callable] = []
     sink = CsvSink(Path(csv)) if csv else None
     if sink:
@@ -52,7 +53,7 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
             from sma_nodes.rig import run_graph
 
             result = run_graph(config, bag=bag, executor=executor, timeout=timeout,
-                               attach=attach)
+                               attach=attach, compose=compose)
             if sink:
                 sink(result.trajectory)
         else:
@@ -120,7 +121,7 @@ def optimise_job(config: RunConfig, settings: OptimiseSettings,
 
 
 def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, executor: str,
-             timeout: float, attach: str | None,
+             timeout: float, attach: str | None, compose: bool,
              say: Callable[[str], None]) -> tuple[list[str], bool]:
     """Optimise one frequency in process, verify the optimum through the ROS graph with the
     run recorded to ``bag_dir``, evaluate that bag offline; report lines next to the thesis's
@@ -136,7 +137,8 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
     local = simulate(best)
     bag = Path(bag_dir) / time.strftime(f"main_{name}_%Y%m%d_%H%M%S")
     say(f"2. verifying through the ROS graph (3 node processes), recording {bag}")
-    graph = run_graph(best, bag=bag, executor=executor, timeout=timeout, attach=attach)
+    graph = run_graph(best, bag=bag, executor=executor, timeout=timeout, attach=attach,
+                      compose=compose)
     say(f"3. evaluating {bag} offline")
     offline = evaluate_bag(bag)
     names = best.controller.names()

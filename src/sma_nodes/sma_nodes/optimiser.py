@@ -46,6 +46,7 @@ class OptimiseSettings:
     executor: str = "events"
     timeout: float = 10.0
     rig_namespace: str | None = None  # graph: attach to running nodes instead of starting them
+    compose: bool = False  # graph: the rig's nodes in this process (compose.ComposedRig)
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -150,12 +151,14 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
     with ExitStack() as stack:
         pool = None
         if settings.backend == "graph":
-            from sma_nodes.rig import Rig
+            from sma_nodes.rig import make_rig
 
             attach = settings.rig_namespace is not None
-            rig = stack.enter_context(Rig(config, executor=settings.executor,
-                                          timeout=settings.timeout,
-                                          namespace=settings.rig_namespace, spawn=not attach))
+            rig = stack.enter_context(make_rig(config, settings.compose,
+                                               executor=settings.executor,
+                                               timeout=settings.timeout,
+                                               namespace=settings.rig_namespace,
+                                               spawn=not attach))
             folder = Path(settings.bag_dir) / time.strftime("optimise_%Y%m%d_%H%M%S")
             evaluate = GraphCost(rig, settings.cost, folder)
         else:

@@ -28,9 +28,10 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.core import ControllerParams, CostAccumulator, RunConfig, RunResult, Trajectory
+from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
 from sma_nodes.nodes.base import EXECUTORS, STATUS_QOS, make_executor
-from sma_nodes.nodes.config import PEER_TIMEOUT_S, node_parameters
+from sma_nodes.nodes.config import MODES, PEER_TIMEOUT_S, node_parameters
 from sma_nodes.nodes.recorder import RecorderNode
 
 NODES = ("plant", "controller", "reference")
@@ -46,10 +47,13 @@ def _ros_value(value: object) -> str:
 class Rig:
     """Three node processes under a private namespace plus an in-process client/recorder."""
 
+    client_executor = "events"  # what the in-process client and recorder spin
+
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
                  spawn: bool = True, startup_timeout: float = 60.0,
-                 controller: tuple[str, dict] | None = None) -> None:
+                 controller: tuple[str, dict] | None = None, mode: str = "lockstep",
+                 timing: str = "thread", priority: int = 0) -> None:
         """``executor`` is the rclpy executor the node processes spin (``events`` or
         ``single``). ``spawn=False`` attaches to plant/controller/reference nodes already
         running under ``namespace`` (started with ``ros2 run``) instead of starting them.
@@ -68,7 +72,14 @@ class Rig:
                 raise ParameterError(name, value, f"must be in [{low:g}, {high:g}] s")
         if executor not in EXECUTORS:
             raise ParameterError("executor", executor, f"must be one of {list(EXECUTORS)}")
+        for name, value, choices in (("mode", mode, MODES), ("timing", timing, TIMINGS),
+                                     ("priority", priority, range(100))):
+            if value not in choices:
+                raise ParameterError(name, value, f"must be one of {list(choices)}"
+                                     if name != "priority" else "must be in [0, 99]")
         self.config = config
+        # realtime: what paces the plant (its ``timing``), at which SCHED_FIFO ``priority``
+        self.mode, self.timing, self.priority = mode, timing, priority
         self.attached = not spawn
         self.timeout = float(timeout)
         self.ready_timeout = float(startup_timeout if spawn else timeout)
@@ -84,18 +95,27 @@ class Rig:
                    SignalHandlerOptions.NO)
         self.client = None
         try:
-            parameters = node_parameters(config)
+            parameters = node_parameters(config, mode)
             parameters["plant"]["timeout"] = self.timeout
             if controller is not None:
                 parameters["controller"] = controller[1]
-            for name in NODES if spawn else ():
-                module = controller[0] if controller is not None and name == "controller" \
-                    else name
-                self._spawn(name, {**parameters[name], "executor": executor}, module)
+            if mode == "realtime":
+                parameters["plant"].update(timing=timing, priority=priority)
+            if spawn:
+                self.start_nodes(parameters, executor,
+                                 controller[0] if controller is not None else None)
             self.client = _Client(self)
         except BaseException:
             self.close()
             raise
+
+    def start_nodes(self, parameters: dict[str, dict], executor: str,
+                    controller_module: str | None = None) -> None:
+        """Start plant, controller and reference (as processes; a ``ComposedRig`` builds them
+        in this process instead); ``controller_module`` plays the controller."""
+        for name in NODES:
+            module = controller_module if controller_module and name == "controller" else name
+            self._spawn(name, {**parameters[name], "executor": executor}, module)
 
     def _spawn(self, name: str, parameters: dict, module: str | None = None) -> None:
         command = [sys.executable, "-m", f"sma_nodes.nodes.{module or name}", "--ros-args",
@@ -120,7 +140,20 @@ class Rig:
             bag: str | Path | None = None) -> RunResult:
         """One lockstep run (with new controller parameters if given, of the rig's
         controller); recorded to ``bag`` if given."""
+        if self.mode != "lockstep":
+            raise SmaError("run() is a lockstep run: a realtime rig runs run_realtime()")
         return self.client.run(params or self.config.controller, bag)
+
+    def run_realtime(self, params: ControllerParams | None = None,
+                     bag: str | Path | None = None) -> dict:
+        """One realtime run (a rig made with ``mode="realtime"``), recorded to ``bag`` (a
+        scratch folder if none): its period statistics."""
+        if bag is None:
+            with tempfile.TemporaryDirectory(prefix="sma_rig_bag_") as scratch:
+                return self.run_realtime(params, Path(scratch) / "run")
+        if self.mode != "realtime":
+            raise SmaError("run_realtime needs a rig made with mode='realtime'")
+        return self.client.run_realtime(params or self.config.controller, bag)
 
     def close(self) -> None:
         """SIGINT every node, wait, kill what is left; shut the client down."""
@@ -156,7 +189,7 @@ class _Client:
         # the events executor whatever the nodes spin: the recorder must keep up with the run
         # (keep-all QoS makes a lagging recorder hold the plant back), and the plain executor
         # costs it ~1.4 ms a step against the events executor's ~0.25 ms
-        self.executor = make_executor("events", rig.context)
+        self.executor = make_executor(rig.client_executor, rig.context)
         self.status: dict[str, dict] = {}
         self.wake = Future()
         for name in NODES:
@@ -165,7 +198,7 @@ class _Client:
                 STATUS_QOS)
         self.services = {(name, verb): self.node.create_client(Trigger, f"{name}/{verb}")
                          for name in NODES for verb in ("reset", "start")
-                         if verb == "reset" or name == "plant"}
+                         if verb == "reset" or name != "controller"}
         self.parameters = AsyncParameterClient(self.node, f"{rig.namespace}/controller")
         self.executor.add_node(self.node)
         self.recorder = None
@@ -245,6 +278,9 @@ class _Client:
                 "controller": ({topics.CURRENT: 2}, {topics.REFERENCE: 1,
                                                     topics.CONTRACTION: 1, "clock": 1}),
                 "reference": ({topics.REFERENCE: 2}, {"clock": 1})}
+        if self.rig.mode != "lockstep":  # no /clock
+            need = {name: tuple({topic: n for topic, n in side.items() if topic != "clock"}
+                                for side in sides) for name, sides in need.items()}
         for name, (publishers, subscriptions) in need.items():
             status = self.status.get(name)
             if status is None:
@@ -255,7 +291,56 @@ class _Client:
                 if any(counts.get(topic, 0) < n for topic, n in wanted.items()):
                     return False
         return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
-                   if not s.topic_name.startswith("/parameter_events"))
+                   if not s.topic_name.startswith("/parameter_events")
+                   and (self.rig.mode == "lockstep" or s.topic_name != self.rig.clock_topic))
+
+    def open_recorder(self, bag: str | Path, config: RunConfig) -> None:
+        if self.recorder is None:
+            # one recorder for the rig's life, a new bag per run: a reader destroyed while a
+            # writer of this process (a composed rig) is matched to it stays matched in
+            # Fast DDS, and the keep-all writer then blocks once its 5,000 samples are taken
+            stamp = "step" if self.rig.mode == "lockstep" else "receipt"
+            self.recorder = RecorderNode(
+                path=str(bag), run_config=config.describe(), keep=True,
+                namespace=self.rig.namespace, context=self.rig.context,
+                parameter_overrides=[Parameter("stamp", value=stamp)],
+                cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
+            self.executor.add_node(self.recorder)
+        else:
+            self.recorder.restart(str(bag), config.describe())
+
+    def run_realtime(self, params: ControllerParams, bag: str | Path) -> dict:
+        """One realtime run (nodes in ``mode:=realtime``), recorded at receipt times to
+        ``bag``; the plant's period statistics, also stored in the bag's run record."""
+        config = self.rig.config.with_controller(params)
+        self.open_recorder(bag, config)
+        try:
+            self.set_controller(params)
+            for name in ("controller", "reference", "plant"):
+                self.call(name, "reset")
+            self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
+            self.rig.ready_timeout = self.rig.timeout
+            self.status.pop("plant", None)
+            self.call("reference", "start")
+            self.call("plant", "start")
+
+            def finished() -> bool:
+                status = self.status.get("plant", {})
+                if status.get("state") == "failed":
+                    raise PeerTimeout(f"run failed: {status['detail']}")
+                return status.get("state") == "done"
+
+            self.spin(finished, "the realtime run to finish",
+                      config.reference.duration_ns * 1e-9 * 2 + self.rig.timeout, poll=0.25)
+            drained = time.monotonic() + 0.2  # the last samples on their way to the recorder
+            self.spin(lambda: time.monotonic() > drained, "the recorder", self.rig.timeout)
+            stats = self.status["plant"]["realtime"]
+            self.recorder.writer.add_record("realtime", stats)
+        finally:
+            self.recorder.close()
+        return {"mode": "realtime", "timing": self.rig.timing, "priority": self.rig.priority,
+                "bag": str(bag),
+                "messages": dict(self.recorder.counts), "realtime": stats}
 
     def run(self, params: ControllerParams, bag: str | Path | None) -> RunResult:
         config = self.rig.config.with_controller(params)
@@ -263,11 +348,7 @@ class _Client:
         if bag is None:
             scratch = Path(tempfile.mkdtemp(prefix="sma_rig_bag_"))
             bag = scratch / "run"
-        self.recorder = RecorderNode(
-            path=str(bag), run_config=config.describe(), keep=True,
-            namespace=self.rig.namespace, context=self.rig.context,
-            cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
-        self.executor.add_node(self.recorder)
+        self.open_recorder(bag, config)
         try:
             if not self.checked:
                 self.check_attached()
@@ -298,8 +379,7 @@ class _Client:
             self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
             wall = time.perf_counter() - started
         finally:
-            self.executor.remove_node(self.recorder)
-            self.recorder.destroy_node()
+            self.recorder.close()
             if scratch is not None:
                 shutil.rmtree(scratch, ignore_errors=True)
         values = self.recorder.values
@@ -315,14 +395,40 @@ class _Client:
                          trajectory)
 
     def destroy(self) -> None:
+        if self.recorder is not None:
+            self.executor.remove_node(self.recorder)
+            self.recorder.destroy_node()
         self.executor.shutdown()
         self.node.destroy_node()
 
 
+def make_rig(config: RunConfig, compose: bool = False, **options) -> Rig:
+    """A process rig, or (``compose``) a composed one (``compose.ComposedRig``)."""
+    if compose:
+        if options.get("spawn") is False:
+            raise SmaError("--attach runs on nodes started elsewhere: it cannot --compose")
+        from sma_nodes.compose import ComposedRig
+
+        return ComposedRig(config, **options)
+    return Rig(config, **options)
+
+
 def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",
-              timeout: float = 10.0, attach: str | None = None) -> RunResult:
+              timeout: float = 10.0, attach: str | None = None,
+              compose: bool = False) -> RunResult:
     """One run through the ROS graph, recorded to ``bag`` if given: on three node processes
-    started for it, or on the nodes already running under the namespace ``attach``."""
-    with Rig(config, executor=executor, timeout=timeout, namespace=attach,
-             spawn=attach is None) as rig:
+    started for it, on the nodes already running under the namespace ``attach``, or
+    (``compose``) on the nodes built in this process."""
+    with make_rig(config, compose, executor=executor, timeout=timeout, namespace=attach,
+                  spawn=attach is None) as rig:
         return rig.run(bag=bag)
+
+
+def run_realtime(config: RunConfig, bag: str | Path, timing: str = "thread",
+                 priority: int = 0, executor: str = "events", timeout: float = 10.0,
+                 compose: bool = False) -> dict:
+    """One realtime run of ``config``'s reference (nodes on the wall clock, the plant paced by
+    ``timing``), recorded to ``bag``: the plant's period statistics."""
+    with make_rig(config, compose, executor=executor, timeout=timeout, mode="realtime",
+                  timing=timing, priority=priority) as rig:
+        return rig.run_realtime(bag=bag)

@@ -22,6 +22,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
@@ -223,6 +224,25 @@ def make_executor(kind: str, context=None):
 
         return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+def compose(node_class: Callable[..., RigNode], context, namespace: str,
+            parameters: dict[str, Any], remappings: dict[str, str] | None = None,
+            log_level: int | None = None) -> RigNode:
+    """Build a node in this process as a component container loads a component: under
+    ``namespace`` in ``context``, with ``parameters`` as overrides (``-p`` of ``ros2 run``) and
+    ``remappings`` (``-r``), blind to this process's own command line."""
+    name = node_class.__name__.removesuffix("Node").lower()
+    if log_level is not None:
+        rclpy.logging.set_logger_level(".".join([*namespace.strip("/").split("/"), name])
+                                       .lstrip("."), log_level)
+    arguments = ["--ros-args"]
+    for source, target in (remappings or {}).items():
+        arguments += ["-r", f"{source}:={target}"]
+    return node_class(namespace=namespace, context=context, cli_args=arguments,
+                      use_global_arguments=False,
+                      parameter_overrides=[Parameter(key, value=value)
+                                           for key, value in parameters.items()])
 
 
 def install_signal_handlers() -> rclpy.task.Future:

@@ -7,7 +7,7 @@ declares ``wire_file``, ``wire.*`` and ``surface.*``.
 
 Lockstep: the k-th ``/clock``, ``reference`` and ``contraction`` messages make sample k (all
 three topics are reliable and in order), so every sample gets exactly one answer.
-Realtime: a wall-clock timer at ``dt`` uses the latest values received.
+Realtime: each ``contraction`` sample is answered on arrival, with the latest reference.
 """
 
 from __future__ import annotations
@@ -24,19 +24,25 @@ from std_srvs.srv import Trigger
 from sma_nodes import topics
 from sma_nodes.core import Controller
 from sma_nodes.core import controllers as registry
+from sma_nodes.core.simulate import warm_up
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
 
 class ControllerNode(RigNode):
-    def __init__(self) -> None:
-        super().__init__("controller")
+    def __init__(self, **kwargs) -> None:
+        """``kwargs`` go to ``rclpy.node.Node`` (namespace, context, parameter_overrides, ...:
+        a composed rig builds the node in its own process)."""
+        super().__init__("controller", **kwargs)
         config.declare_mode(self)
         self.spec = config.declare_controller(self)
         config.declare_limits(self)
-        self.declare("dt", 1e-3, "realtime mode: controller period, s", 1e-5, 10.0)
+        self.declare("dt", 1e-3, "the run's step, s (realtime: each sample is answered on "
+                     "arrival)", 1e-5, 10.0)
         self.validate(self.current_values())
         self.mode = self.param("mode")
+        if self.mode == "realtime":
+            warm_up()  # load the compiled kernels now: a deadline must not wait for numba
         values = self.current_values()
         model = ((config.wire_from(values), config.surface_from(values))
                  if self.spec.uses_model else (None, None))
@@ -53,8 +59,6 @@ class ControllerNode(RigNode):
                                  raw=True)
         if self.mode == "lockstep":
             self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS, raw=True)
-        else:
-            self.create_timer(self.param("dt"), self.realtime_step)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.samples = 0
         self.get_logger().info(f"controller ready ({self.mode}): {self.controller.params}")
@@ -87,6 +91,8 @@ class ControllerNode(RigNode):
 
     def on_contraction(self, raw: bytes) -> None:
         self.receive(self.contractions, "contraction", float64_of(raw))
+        if self.mode == "realtime":
+            self.realtime_step()
 
     def on_clock(self, raw: bytes) -> None:
         self.clock.append(clock_ns_of(raw))
@@ -117,6 +123,10 @@ class ControllerNode(RigNode):
             self.current_pub.publish(topics.float64_payload(current))
 
     def realtime_step(self) -> None:
+        """Realtime: each contraction sample the plant sends is answered at once, with the
+        latest reference (the plant paces the loop, as a sensor's sample clock does; a timer
+        of the controller's own would drift against it, answering some samples twice and
+        others not at all)."""
         if not (self.references and self.contractions):
             return
         reference, contraction = self.references[-1], self.contractions[-1]

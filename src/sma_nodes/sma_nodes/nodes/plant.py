@@ -6,15 +6,21 @@ for the present step has arrived."""
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import threading
 import time
 
-from rosgraph_msgs.msg import Clock
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMessage
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.core import Plant
+from sma_nodes.core.simulate import warm_up
+from sma_nodes.core.timing import TIMINGS, PeriodStats, sleep_until
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run
 
@@ -22,24 +28,34 @@ from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run
 class PlantNode(RigNode):
     """The wire model of the core behind the rig's topics and a start/reset/stop service."""
 
-    def __init__(self) -> None:
-        super().__init__("plant")
+    def __init__(self, **kwargs) -> None:
+        """``kwargs`` go to ``rclpy.node.Node`` (namespace, context, parameter_overrides, ...:
+        a composed rig builds the node in its own process)."""
+        super().__init__("plant", **kwargs)
         config.declare_mode(self)
         config.declare_reference(self)
         config.declare_scheme(self)
         config.declare_limits(self)
         config.declare_model(self)
+        self.declare("timing", "thread", "realtime: what paces the steps - thread (a "
+                     "dedicated thread sleeping to absolute deadlines, clock_nanosleep) or "
+                     "timer (an rclpy timer of the executor)", choices=TIMINGS, read_only=True)
+        self.declare("priority", 0, "realtime, timing thread: SCHED_FIFO priority of the "
+                     "timing thread (1-99; needs the privilege), 0: normal scheduling",
+                     0, 99, read_only=True)
         self.declare("timeout", 10.0, "lockstep: seconds to wait for the controller's current "
                      "before the run fails", *config.PEER_TIMEOUT_S)
         self.validate(self.current_values())
         self.mode = self.param("mode")
+        if self.mode == "realtime":
+            warm_up()  # load the compiled kernels now: a deadline must not wait for numba
         self.plant = self.new_plant(self.current_values())
         self.limits = config.limits_from(self.current_values())
         self.add_post_set_parameters_callback(
             lambda _p: setattr(self, "limits", config.limits_from(self.current_values())))
         self.contraction_pub = self.create_publisher(Float64, topics.CONTRACTION, DATA_QOS)
         self.temperature_pub = self.create_publisher(Float64, topics.TEMPERATURE, DATA_QOS)
-        self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, DATA_QOS)
+        self.clock_pub = (self.create_publisher(ClockMessage, topics.CLOCK, DATA_QOS)
                           if self.mode == "lockstep" else None)
         self.create_subscription(Float64, topics.CURRENT, self.on_current, DATA_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)
@@ -48,6 +64,10 @@ class PlantNode(RigNode):
         self.run_id = 0
         self.current = 0.0  # realtime: the last valid current, held
         self.timer = None
+        self.thread: threading.Thread | None = None
+        self.halt = threading.Event()
+        self.stats: PeriodStats | None = None
+        self.summary: dict | None = None
         self.get_logger().info(f"plant ready ({self.mode})")
 
     def validate(self, values: dict) -> None:
@@ -110,12 +130,7 @@ class PlantNode(RigNode):
             self.set_state("running", f"run {self.run_id}", run=self.run_id, steps=self.total)
             self.publish_sample()
         else:
-            self.period = self.param("dt")
-            self.start_wall = time.monotonic()
-            self.overruns = 0
-            self.end_ns = self.reference.duration_ns
-            self.set_state("running", f"run {self.run_id}", run=self.run_id)
-            self.timer = self.create_timer(self.period, self.realtime_step)
+            self.start_realtime()
         response.success, response.message = True, f"run {self.run_id} started"
         return response
 
@@ -123,7 +138,19 @@ class PlantNode(RigNode):
         if self.timer is not None:
             self.destroy_timer(self.timer)
             self.timer = None
+        if self.thread is not None and self.thread is not threading.current_thread():
+            self.halt.set()
+            self.thread.join()
+        self.thread = None
+        if self.stats is not None and self.mode == "realtime":
+            self.summary = self.stats.summary()
         self.set_state(state, detail, run=self.run_id, **extra)
+
+    def publish_status(self, **extra) -> None:
+        """The last realtime run's statistics stay in the status until the next run."""
+        if self.summary is not None and self.state != "running":
+            extra = {"realtime": self.summary, **extra}
+        super().publish_status(**extra)
 
     # -- lockstep
 
@@ -142,7 +169,7 @@ class PlantNode(RigNode):
         if self.state != "running":
             return
         if self.mode == "realtime":
-            self.current = current
+            self.on_realtime_current(current)
             return
         if self.k == self.total:  # the controller's answer to the last sample: the run is done
             self.stop_run("done", f"run {self.run_id} done", steps=self.total)
@@ -153,6 +180,11 @@ class PlantNode(RigNode):
         self.publish_sample()
 
     def on_tick(self) -> None:
+        if self.state == "running" and self.mode == "realtime":
+            stats = self.stats  # counts only while running: percentiles wait for the end
+            self.publish_status(run=self.run_id, realtime={
+                "steps": stats.samples, "missed": stats.missed, "late": stats.late,
+                "answered": stats.answered, "sim_s": stats.sim_ns * 1e-9})
         if (self.state == "running" and self.mode == "lockstep"
                 and time.monotonic() - self.waiting_since > self.param("timeout")):
             message = (f"no current for step {self.k} (t = {self.t_ns[self.k] * 1e-9:.3f} s) "
@@ -162,18 +194,72 @@ class PlantNode(RigNode):
 
     # -- realtime
 
-    def realtime_step(self) -> None:
-        now = time.monotonic()
-        late = now - (self.start_wall + (self.steps + 1) * self.period)
-        if late > self.period:
-            self.overruns += 1
-            self.warn_once("overrun", f"step {self.steps} ran {late * 1e3:.1f} ms late")
-        self.plant.step(self.current, self.period)
-        self.steps += 1
+    def start_realtime(self) -> None:
+        """Sample 0 goes out now; step k is due k periods later (absolute deadlines) and
+        integrates over the time that actually passed since the step before, holding the
+        last current: sim time follows the wall clock, and every deadline missed is counted
+        (``core.timing.PeriodStats``)."""
+        self.period_ns = round(self.param("dt") * 1e9)
+        self.end_ns = self.reference.duration_ns
+        self.stats, self.summary = PeriodStats(self.period_ns), None
+        self.k = 0
+        self.answer_due = False
+        self.set_state("running", f"run {self.run_id}", run=self.run_id,
+                       timing=self.param("timing"))
+        self.stats.begin(time.monotonic_ns())
+        self.publish_realtime_sample()
+        if self.param("timing") == "timer":
+            self.timer = self.create_timer(self.period_ns * 1e-9, self.realtime_step,
+                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.halt.clear()
+            self.thread = threading.Thread(target=self.timing_thread, name="plant-timing",
+                                           daemon=True)
+            self.thread.start()
+
+    def timing_thread(self) -> None:
+        priority = self.param("priority")
+        if priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except (OSError, AttributeError) as error:
+                self.warn_once("priority", f"SCHED_FIFO priority {priority} refused "
+                               f"({error}): normal scheduling")
+        while not self.halt.is_set() and self.state == "running":
+            sleep_until(self.stats.deadline(self.k + 1))
+            if self.halt.is_set():
+                return
+            self.realtime_step()
+
+    def publish_realtime_sample(self) -> None:
+        self.sample_ns = time.monotonic_ns()
+        self.answer_due = True
         self.publish_outputs()
-        if self.steps * self.period * 1e9 >= self.end_ns:
-            self.stop_run("done", f"run {self.run_id} done", steps=self.steps,
-                          overruns=self.overruns)
+
+    def on_realtime_current(self, current: float) -> None:
+        """The controller's answer: held from now on; its latency is timed against the last
+        sample sent (one answer per sample: the controller answers each contraction)."""
+        self.current = current
+        if self.answer_due:
+            self.answer_due = False
+            self.stats.answer(time.monotonic_ns() - self.sample_ns)
+
+    def realtime_step(self) -> None:
+        if self.state != "running":
+            return
+        now = time.monotonic_ns()
+        elapsed = now - self.stats.last_ns
+        skipped = self.stats.step(now, self.stats.deadline(self.k + 1), not self.answer_due)
+        if skipped:
+            self.warn_once("overrun", f"step {self.k + 1} ran {skipped} period(s) late: "
+                           "deadlines missed (counted in the status)")
+        self.plant.step(self.current, elapsed * 1e-9)
+        self.k += 1 + skipped
+        self.publish_realtime_sample()
+        if self.stats.sim_ns >= self.end_ns:
+            self.stop_run("done", f"run {self.run_id} done", steps=self.stats.samples,
+                          overruns=self.stats.missed)
+            self.get_logger().info(f"realtime run {self.run_id}: {json.dumps(self.summary)}")
 
 
 def main(args=None) -> int:

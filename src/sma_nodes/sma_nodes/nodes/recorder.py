@@ -14,6 +14,7 @@ import json
 from collections import deque
 from pathlib import Path
 
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -38,17 +39,24 @@ class RecorderNode(RigNode):
             raise ValueError("recorder: parameter 'path' (the bag folder) is required")
         self.keep = keep
         self.writer: BagWriter | None = None
-        self.queues = {key: deque() for key in topics.RECORDED}
-        self.values = {key: [] for key in topics.RECORDED}
-        self.clock_times: list[int] = []
-        self.counts = dict.fromkeys(topics.RECORDED, 0)
         self.open(self.param("path"))
         for key, kind in MESSAGE_TYPES.items():
             self.create_subscription(kind, key, lambda raw, key=key: self.on_message(key, raw),
                                      DATA_QOS, raw=True)
         self.create_service(Trigger, "~/stop", self.on_stop)
 
+    def restart(self, path: str, run_config: dict) -> None:
+        """Finish the bag and record the next run to ``path`` (a rig keeps one recorder)."""
+        self.close()
+        self.set_parameters([Parameter("path", value=path),
+                             Parameter("run_config", value=json.dumps(run_config))])
+        self.open(path)
+
     def open(self, path: str) -> None:
+        self.queues = {key: deque() for key in topics.RECORDED}
+        self.values = {key: [] for key in topics.RECORDED}
+        self.clock_times: list[int] = []
+        self.counts = dict.fromkeys(topics.RECORDED, 0)
         config = self.param("run_config")
         namespace = self.get_namespace()
         clock_topic = self.resolve_topic_name(topics.CLOCK)
@@ -56,6 +64,9 @@ class RecorderNode(RigNode):
                                 extra={"config": config} if config else None)
 
     def on_message(self, key: str, raw: bytes) -> None:
+        if self.writer.closed:
+            self.warn_once("closed", f"a {key} message after the bag was finished: dropped")
+            return
         self.counts[key] += 1
         if self.param("stamp") == "receipt":
             self.write(key, self.get_clock().now().nanoseconds, raw)

@@ -21,8 +21,10 @@ from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, run
 
 
 class ReferenceNode(RigNode):
-    def __init__(self) -> None:
-        super().__init__("reference")
+    def __init__(self, **kwargs) -> None:
+        """``kwargs`` go to ``rclpy.node.Node`` (namespace, context, parameter_overrides, ...:
+        a composed rig builds the node in its own process)."""
+        super().__init__("reference", **kwargs)
         config.declare_mode(self)
         config.declare_reference(self)
         config.declare_scheme(self)

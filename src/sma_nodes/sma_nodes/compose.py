@@ -1,0 +1,61 @@
+"""The composed rig: plant, controller, reference and the recorder/client as separate ``Node``
+objects in this one process, on one executor - what a ROS 2 component container does with the
+same nodes (each built with its namespace, ``parameter_overrides`` and remappings, in a shared
+``Context``). The nodes and their topics, services and QoS are the very ones of the process rig
+(``rig.Rig``): only where they run differs, so a composed run equals a process run and the
+in-process core. No message crosses a process boundary, and nothing waits on another process
+to be scheduled: that is what makes it several times faster on a small machine."""
+
+from __future__ import annotations
+
+from rclpy.logging import LoggingSeverity
+
+from sma_nodes import topics
+from sma_nodes.core import RunConfig
+from sma_nodes.errors import ParameterError, SmaError
+from sma_nodes.nodes.base import EXECUTORS, RigNode, compose
+from sma_nodes.nodes.controller import ControllerNode
+from sma_nodes.nodes.plant import PlantNode
+from sma_nodes.nodes.reference import ReferenceNode
+from sma_nodes.rig import NODES, Rig
+
+COMPONENTS = {"plant": PlantNode, "controller": ControllerNode, "reference": ReferenceNode}
+
+
+class ComposedRig(Rig):
+    """A ``Rig`` whose nodes are components of this process, all spun by the client's one
+    executor (``executor``: ``events`` or ``single``)."""
+
+    def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
+                 namespace: str | None = None, startup_timeout: float = 60.0,
+                 mode: str = "lockstep", timing: str = "thread", priority: int = 0,
+                 controller: tuple[str, dict] | None = None,
+                 **_process_options: object) -> None:
+        if executor not in EXECUTORS:
+            raise ParameterError("executor", executor, f"must be one of {list(EXECUTORS)}")
+        self.client_executor = executor
+        self.nodes: dict[str, RigNode] = {}
+        super().__init__(config, executor=executor, timeout=timeout, namespace=namespace,
+                         spawn=True, startup_timeout=startup_timeout, mode=mode,
+                         timing=timing, priority=priority, controller=controller)
+        for node in self.nodes.values():
+            self.client.executor.add_node(node)
+
+    def start_nodes(self, parameters: dict[str, dict], executor: str,
+                    controller_module: str | None = None) -> None:
+        if controller_module is not None:
+            raise SmaError(f"the controller {controller_module} runs as a process of its own: "
+                           "it cannot be composed")
+        for name in NODES:
+            self.nodes[name] = compose(COMPONENTS[name], self.context, self.namespace,
+                                       parameters[name], {topics.CLOCK: self.clock_topic},
+                                       log_level=LoggingSeverity.WARN)
+
+    def close(self) -> None:
+        if self.client is not None:
+            for node in self.nodes.values():
+                self.client.executor.remove_node(node)
+        for node in self.nodes.values():
+            node.destroy_node()
+        self.nodes.clear()
+        super().close()

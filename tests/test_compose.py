@@ -1,0 +1,51 @@
+"""The composed rig: plant, controller, reference and recorder as nodes of one process on one
+executor give the very run of the in-process core (and of the node processes)."""
+
+import json
+
+import pytest
+from commands import sma_rig
+from test_rig import CONFIG, assert_same_run
+
+from sma_nodes.bag import evaluate_bag
+from sma_nodes.compose import ComposedRig
+from sma_nodes.core import Gains, RunConfig, Scheme, Step, simulate
+from sma_nodes.errors import ParameterError, SmaError
+from sma_nodes.rig import run_graph
+
+
+def test_composed_runs_equal_the_core_and_take_new_gains(domain, tmp_path):
+    """Two runs on one composed rig (the second with other gains, recorded to a bag): each
+    equals the in-process core to 1e-12, and the bag's cost equals it too."""
+    with ComposedRig(CONFIG) as rig:
+        assert rig.processes == {} and set(rig.nodes) == {"plant", "controller", "reference"}
+        assert all(node.context is rig.context for node in rig.nodes.values())
+        assert_same_run(rig.run(), CONFIG)
+        other = Gains(5.3877, 4.577, 5.1752)
+        second = rig.run(other, bag=tmp_path / "second")
+        assert_same_run(second, CONFIG.with_gains(other))
+        assert rig.nodes["controller"].param("kp") == other.kp  # set through its service
+    local = simulate(CONFIG.with_gains(other))
+    assert evaluate_bag(tmp_path / "second").costs.j1 == pytest.approx(local.costs.j1,
+                                                                         rel=1e-12)
+
+
+def test_composed_step_reference_with_rk4(domain):
+    config = RunConfig(Step(2.0), Gains(4.5228, 0.094519, 0.0013198), Scheme("rk4"))
+    assert_same_run(run_graph(config, compose=True), config)
+
+
+def test_a_composed_run_is_refused_to_attach():
+    with pytest.raises(SmaError, match="attach"):
+        run_graph(CONFIG, compose=True, attach="/rig1")
+    with pytest.raises(ParameterError, match="executor"):
+        ComposedRig(CONFIG, executor="threads")
+
+
+def test_cli_rig_compose_prints_the_costs_of_the_core(domain, tmp_path):
+    out = sma_rig("rig", "--frequency", "0.25", "--cycles", "1", "--compose", "--json",
+                  "--bag", str(tmp_path / "run"), timeout=300)
+    summary = json.loads(out.stdout)
+    local = simulate(CONFIG)
+    assert summary["j1"] == pytest.approx(local.costs.j1, rel=1e-12)
+    assert evaluate_bag(tmp_path / "run").costs.j1 == pytest.approx(local.costs.j1, rel=1e-12)

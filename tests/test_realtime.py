@@ -1,0 +1,89 @@
+"""Realtime mode tells the truth: step k is due at start + k periods (absolute deadlines), the
+plant integrates over the time that actually passed, each missed deadline is counted once, and
+the period statistics reach the status, the CLI and the bag's run record."""
+
+import json
+import time
+
+import pytest
+from commands import one_line_error, sma_rig
+
+from sma_nodes.core.timing import PeriodStats, sleep_until
+
+MS = 1_000_000
+
+
+def test_period_stats_count_each_missed_deadline_once():
+    """One step 2.5 periods late misses two deadlines and is one late step; the steps after it
+    are on time again (lateness is per step, against its own deadline, not the start)."""
+    stats = PeriodStats(MS)
+    stats.begin(0)
+    k = 0
+    wakes = {1: 1 * MS + 10_000, 2: 2 * MS + 20_000, 3: 3 * MS + 2_500_000}
+    answered = [True, True, False, True, True, True]
+    for step in range(6):
+        due = stats.deadline(k + 1)
+        now = wakes.get(k + 1, due + 5_000)
+        k += 1 + stats.step(now, due, answered[step])
+    summary = stats.summary()
+    assert summary["missed"] == 2 and summary["late"] == 1
+    assert summary["steps"] == 6 and k == 8
+    assert summary["answered"] == 5 and summary["answered_fraction"] == pytest.approx(5 / 6)
+    assert summary["sim_s"] == summary["wall_s"] == pytest.approx((8 * MS + 5_000) * 1e-9)
+    assert summary["drift"] == 0.0
+    periods = [p * 1e-6 for p in stats.periods]
+    assert summary["period"]["max_ms"] == pytest.approx(max(periods))
+    assert summary["period_error"]["max_ms"] == pytest.approx(max(abs(p - 1.0) for p in periods))
+    assert summary["lateness"]["max_ms"] == pytest.approx(2.5)
+
+
+def test_sleep_until_never_wakes_before_its_deadline():
+    for offset_ns in (-MS, 0, 200_000, 2 * MS):
+        deadline = time.monotonic_ns() + offset_ns
+        sleep_until(deadline)
+        assert time.monotonic_ns() >= deadline
+
+
+def _mcap_records(bag):
+    from mcap.reader import make_reader
+
+    with open(next(bag.glob("*.mcap")), "rb") as stream:
+        return {record.name: record.metadata for record in make_reader(stream).iter_metadata()}
+
+
+@pytest.mark.parametrize("options", [["--compose"], ["--timing", "timer"]])
+def test_cli_realtime_run_reports_its_period_statistics(domain, tmp_path, options):
+    """``sma-rig rig --realtime`` (the nodes on the wall clock, composed or as processes): its
+    JSON has the step period, answer latency, missed/late samples and drift, consistent with
+    one another, and the bag (written by the recorder, read with the mcap library) holds the
+    same statistics in its run record next to the messages of the run."""
+    bag = tmp_path / "rt"
+    out = sma_rig("rig", "--realtime", "--step", "--duration", "1.5", "--json", "--bag",
+                  str(bag), *options, timeout=300)
+    summary = json.loads(out.stdout)
+    stats = summary["realtime"]
+    assert summary["timing"] == ("timer" if "timer" in options else "thread")
+    # every deadline up to the end was either stepped or counted as missed
+    assert abs(stats["steps"] + stats["missed"] - 1500) <= 1
+    assert stats["sim_s"] >= 1.5 and abs(stats["drift"]) < 1e-9  # integrates the wall time
+    assert stats["sim_s"] == pytest.approx(stats["wall_s"])
+    assert 0 <= stats["answered"] <= stats["steps"]
+    assert stats["late"] <= stats["steps"]
+    for group in ("period", "period_error", "lateness"):  # an rclpy timer may fire early
+        assert stats[group]["p50_ms"] <= stats[group]["p99_ms"] <= stats[group]["max_ms"]
+    assert stats["period"]["p50_ms"] > 0.0 and stats["period_error"]["p50_ms"] >= 0.0
+    if stats["answered"]:
+        assert stats["answer_latency"]["p50_ms"] > 0
+    assert summary["messages"]["contraction"] == stats["steps"] + 1  # sample 0 and each step
+    records = _mcap_records(bag)
+    assert json.loads(records["sma_nodes.realtime"]["steps"]) == stats["steps"]
+    assert json.loads(records["sma_nodes.realtime"]["period"]) == stats["period"]
+    assert json.loads(records["sma_nodes.run"]["config"])
+
+
+def test_cli_realtime_refuses_bad_options(tmp_path):
+    one_line_error(sma_rig("rig", "--realtime", "--priority", "120", "--bag",
+                           str(tmp_path / "x"), ok=False), "--priority 120")
+    one_line_error(sma_rig("rig", "--realtime", "--attach", "/rig1", "--bag",
+                           str(tmp_path / "y"), ok=False), "--attach")
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
