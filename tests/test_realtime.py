@@ -63,8 +63,9 @@ def test_cli_realtime_run_reports_its_period_statistics(domain, tmp_path, option
     summary = json.loads(out.stdout)
     stats = summary["realtime"]
     assert summary["timing"] == ("timer" if "timer" in options else "thread")
-    # every deadline up to the end was either stepped or counted as missed
-    assert abs(stats["steps"] + stats["missed"] - 1500) <= 1
+    # every deadline up to the last step was either stepped or counted as missed (a stall of
+    # the loaded machine shows as missed deadlines, never as lost sim time)
+    assert abs(stats["steps"] + stats["missed"] - stats["wall_s"] * 1000) <= 1
     assert stats["sim_s"] >= 1.5 and abs(stats["drift"]) < 1e-9  # integrates the wall time
     assert stats["sim_s"] == pytest.approx(stats["wall_s"])
     assert 0 <= stats["answered"] <= stats["steps"]

@@ -254,10 +254,10 @@ def test_realtime_mode_steps_on_wall_clock(ros, start_node):
     spin_until(executor, lambda: status.get("state") == "done", timeout=20, what="the run")
     elapsed = time.monotonic() - began
     assert 2.5 < elapsed < 6.0  # 300 steps of 10 ms, on the wall clock
-    # each of the 300 deadlines of 10 ms was stepped or counted as missed (not all steps are
-    # late once one is: lateness is per step)
+    # each deadline of 10 ms up to the last step was stepped or counted as missed (not all
+    # steps are late once one is: lateness is per step)
     stats = status["realtime"]
-    assert abs(status["steps"] + stats["missed"] - 300) <= 1
+    assert abs(status["steps"] + stats["missed"] - stats["wall_s"] * 100) <= 1
     assert status["overruns"] == stats["missed"]
     assert stats["sim_s"] == pytest.approx(stats["wall_s"]) and stats["sim_s"] >= 3.0
     local = simulate(RunConfig(Step(3.0), Gains(4.5228, 0.094519, 0.0013198),
