@@ -49,3 +49,19 @@ def test_cli_rig_compose_prints_the_costs_of_the_core(domain, tmp_path):
     local = simulate(CONFIG)
     assert summary["j1"] == pytest.approx(local.costs.j1, rel=1e-12)
     assert evaluate_bag(tmp_path / "run").costs.j1 == pytest.approx(local.costs.j1, rel=1e-12)
+
+
+def test_optimiser_graph_backend_on_a_composed_rig_finds_the_in_process_optimum(domain,
+                                                                                 tmp_path):
+    from test_optimiser_backends import CONFIG as SHORT
+    from test_optimiser_backends import THESIS
+
+    from sma_nodes.optimiser import OptimiseSettings, run_optimisation
+
+    common = {"cost": "j1", "starts": 1, "seed": 3, "given": [THESIS], "max_evaluations": 6}
+    local = run_optimisation(SHORT, OptimiseSettings(**common, workers=1))
+    composed = run_optimisation(SHORT, OptimiseSettings(**common, backend="graph",
+                                                        compose=True, bag_dir=str(tmp_path)))
+    assert (composed.gains, composed.cost, composed.evaluations) == (
+        local.gains, local.cost, local.evaluations)
+    assert len(sorted(tmp_path.glob("optimise_*/evaluation_*"))) == composed.evaluations
