@@ -62,6 +62,6 @@ def test_optimiser_graph_backend_on_a_composed_rig_finds_the_in_process_optimum(
     local = run_optimisation(SHORT, OptimiseSettings(**common, workers=1))
     composed = run_optimisation(SHORT, OptimiseSettings(**common, backend="graph",
                                                         compose=True, bag_dir=str(tmp_path)))
-    assert (composed.gains, composed.cost, composed.evaluations) == (
-        local.gains, local.cost, local.evaluations)
+    assert (composed.x.tolist(), composed.cost, composed.evaluations) == (
+        local.x.tolist(), local.cost, local.evaluations)
     assert len(sorted(tmp_path.glob("optimise_*/evaluation_*"))) == composed.evaluations
