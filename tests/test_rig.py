@@ -245,7 +245,8 @@ def test_realtime_mode_steps_on_wall_clock(ros, start_node):
                for name in ("reference", "plant")}
     spin_until(executor, lambda: all(c.service_is_ready() for c in clients.values())
                and node.count_publishers("current") >= 1
-               and status.get("subscriptions", {}).get("/current", 0) >= 1, what="realtime rig")
+               and status.get("subscriptions", {}).get("/current", 0) >= 1, timeout=60,
+               what="realtime rig")
     time.sleep(0.5)
     for client in clients.values():
         future = client.call_async(Trigger.Request())

@@ -24,7 +24,6 @@ from std_srvs.srv import Trigger
 from sma_nodes import topics
 from sma_nodes.core import Controller
 from sma_nodes.core import controllers as registry
-from sma_nodes.core.simulate import warm_up
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
@@ -41,13 +40,14 @@ class ControllerNode(RigNode):
                      "arrival)", 1e-5, 10.0)
         self.validate(self.current_values())
         self.mode = self.param("mode")
-        if self.mode == "realtime":
-            warm_up()  # load the compiled kernels now: a deadline must not wait for numba
         values = self.current_values()
         model = ((config.wire_from(values), config.surface_from(values))
                  if self.spec.uses_model else (None, None))
         self.controller = Controller(config.controller_from(values),
                                      config.limits_from(values), *model)
+        if self.mode == "realtime":  # load the compiled step now: a deadline must not wait
+            Controller(config.controller_from(values), config.limits_from(values),  # numba
+                       *model).step(1.0, 0.5, 0)
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.current_pub = self.create_publisher(Float64, topics.CURRENT, DATA_QOS)
         self.references: deque[float] = deque()

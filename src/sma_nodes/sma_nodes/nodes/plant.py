@@ -19,7 +19,6 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.core import Plant
-from sma_nodes.core.simulate import warm_up
 from sma_nodes.core.timing import TIMINGS, PeriodStats, sleep_until
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run
@@ -47,8 +46,8 @@ class PlantNode(RigNode):
                      "before the run fails", *config.PEER_TIMEOUT_S)
         self.validate(self.current_values())
         self.mode = self.param("mode")
-        if self.mode == "realtime":
-            warm_up()  # load the compiled kernels now: a deadline must not wait for numba
+        if self.mode == "realtime":  # load the compiled step now: a deadline must not wait
+            self.new_plant(self.current_values()).step(0.5, 1e-3)  # for numba
         self.plant = self.new_plant(self.current_values())
         self.limits = config.limits_from(self.current_values())
         self.add_post_set_parameters_callback(
