@@ -2,10 +2,12 @@
 
 import json
 
+import pytest
 from commands import sma_rig
 
 
-def test_bench_quick_reports_the_figures(domain):
+@pytest.mark.timeout(900)  # the figures take minutes on a loaded machine (the command's own
+def test_bench_quick_reports_the_figures(domain):  # deadline is 900 s too)
     out = sma_rig("bench", "--quick", "--json", timeout=900)
     figures = json.loads(out.stdout)
     for key in ("scalar_steps_per_s", "first_call_s", "parallel_runs_per_s",
