@@ -144,9 +144,10 @@ def _graph_figures(log) -> dict:
 
     figures = {}
     config = RunConfig(SquareWave(0.25, 4), Gains(1.1477, 0.4265, 1.346))  # 8,800 steps
-    for key, make in (("single", lambda: Rig(config, executor="single")),
-                      ("events", lambda: Rig(config, executor="events")),
-                      ("composed", lambda: ComposedRig(config))):
+    patient = 60.0  # peer timeout: a loaded machine must slow the figure, not fail it
+    for key, make in (("single", lambda: Rig(config, executor="single", timeout=patient)),
+                      ("events", lambda: Rig(config, executor="events", timeout=patient)),
+                      ("composed", lambda: ComposedRig(config, timeout=patient))):
         with make() as rig:
             before = _cpu_seconds(rig)
             result = rig.run()
@@ -194,7 +195,7 @@ def _realtime_figures(log, seconds: float) -> dict:
                                  ("realtime_1khz_composed", "thread", True)):
         with tempfile.TemporaryDirectory() as folder:
             stats = run_realtime(config, Path(folder) / "run", timing=timing,
-                                 compose=compose)["realtime"]
+                                 compose=compose, timeout=60.0)["realtime"]
         figures[key] = {"seconds": seconds, "timing": timing, "composed": compose,
                         "answered_fraction": stats["answered_fraction"],
                         "p99_period_error_ms": stats["period_error"]["p99_ms"],
