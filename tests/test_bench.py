@@ -6,14 +6,21 @@ import pytest
 from commands import sma_rig
 
 
-@pytest.mark.timeout(900)  # the bench starts a Dask LocalCluster too; slow on a loaded machine
-def test_bench_quick_reports_the_figures(domain):
+@pytest.mark.timeout(900)  # the bench starts a Dask LocalCluster too, and its figures take
+def test_bench_quick_reports_the_figures(domain):  # minutes on a loaded machine (900 s)
     out = sma_rig("bench", "--quick", "--json", timeout=900)
     figures = json.loads(out.stdout)
     for key in ("scalar_steps_per_s", "first_call_s", "parallel_runs_per_s",
                 "graph_steps_per_s_single", "graph_steps_per_s_events",
                 "mcap_write_msgs_per_s", "mcap_read_msgs_per_s", "pool_runs_per_s",
-                "cluster_runs_per_s"):
+                "cluster_runs_per_s", "plain_python_steps_per_s",
+                "graph_steps_per_s_composed", "pingpong_round_trips_per_s",
+                "pingpong_round_trips_per_s_composed", "graph_events_to_pingpong"):
         assert figures[key] > 0, key
+    for key in ("realtime_1khz", "realtime_1khz_timer", "realtime_1khz_composed"):
+        realtime = figures[key]
+        assert 0.0 <= realtime["answered_fraction"] <= 1.0, key
+        assert realtime["p99_period_error_ms"] >= 0.0 and realtime["steps"] > 0, key
+        assert abs(realtime["drift"]) < 1e-6, key  # integrates over the wall time that passed
     assert figures["scalar_steps"] == 19_000
     assert "study_wall_s" not in figures and "peak_rss_mb_1h" not in figures

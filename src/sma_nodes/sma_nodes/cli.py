@@ -14,6 +14,7 @@ from pathlib import Path
 
 from sma_nodes import lifetime
 from sma_nodes.core import RunConfig
+from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import SmaError
 from sma_nodes.files import check_new_file, check_new_folder, new_folder, open_new_file
 
@@ -195,12 +196,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     check_attach(args)
     if args.controller == "external":
+        if args.compose:
+            raise UsageError("--compose: --controller external is a process of its own, "
+                             "it cannot be composed")
         config, namespace, spawn = external_run(args)
         summary = external_run_job(config, namespace, spawn, args.bag, args.csv, args.executor,
                                    args.timeout)
     else:
         summary = run_job(config_from_args(args), args.backend, args.bag, args.csv,
-                          args.executor, args.timeout, args.attach, force=args.force)
+                          args.executor, args.timeout, args.attach, force=args.force,
+                          compose=args.compose)
     if args.json:
         print_json(summary)
     else:
@@ -256,7 +261,7 @@ def optimise_settings(args: argparse.Namespace, config: RunConfig):
         journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
         executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0),
         rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None,
-        cluster=getattr(args, "cluster", None))
+        cluster=getattr(args, "cluster", None), compose=getattr(args, "compose", False))
 
 
 def tune_dimension(spec: str):
@@ -403,7 +408,7 @@ def cmd_main(args: argparse.Namespace) -> int:
 
     config = config_from_args(args, with_controller=False)
     lines, agree = main_job(config, optimise_settings(args, config), args.bag_dir,
-                            args.executor, args.timeout, args.attach,
+                            args.executor, args.timeout, args.attach, args.compose,
                             lambda text: print(text, flush=True))
     print("\n".join(lines))
     return 0 if agree else 1
@@ -612,6 +617,16 @@ def build_parser() -> argparse.ArgumentParser:
                      "bags/rig_<time>)")
     rig.add_argument("--force", action="store_true", help="replace an existing --csv file")
     add_graph_arguments(rig)
+    realtime = rig.add_argument_group("real time")
+    realtime.add_argument("--realtime", action="store_true",
+                          help="run on the wall clock (mode:=realtime) at the scheme's dt and "
+                          "report the period statistics instead of a lockstep run's costs")
+    realtime.add_argument("--timing", choices=TIMINGS, default="thread",
+                          help="what paces the plant: a thread sleeping to absolute deadlines "
+                          "(clock_nanosleep) or an rclpy timer")
+    realtime.add_argument("--priority", type=int, default=0, metavar="1-99",
+                          help="SCHED_FIFO priority of the plant's timing thread (needs the "
+                          "privilege; default 0: normal scheduling)")
     rig.set_defaults(handler=cmd_rig, backend="graph")
 
     par = commands.add_parser("params", help="a ROS 2 parameters file that sets plant, "
@@ -773,6 +788,11 @@ def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--namespace", metavar="NS",
                        help="--controller external: plant and reference start under NS, where "
                        "your controller runs (default /rig)")
+    group.add_argument("--compose", action="store_true",
+                       help="run plant, controller, reference and recorder as nodes of this one "
+                       "process on one executor (as a component container would) instead of "
+                       "node processes")
+
 
 
 def add_cluster_argument(parser: argparse.ArgumentParser) -> None:
@@ -836,19 +856,60 @@ def cmd_params(args: argparse.Namespace) -> int:
 def cmd_rig(args: argparse.Namespace) -> int:
     import time
 
+    run = cmd_realtime if args.realtime else cmd_simulate
     if args.bag:
-        return cmd_simulate(args)
+        return run(args)
     config_from_args(args)  # a bad run is refused before the folder is made
     if args.csv:
         check_new_file(args.csv, "--csv", args.force)
     args.bag = str(new_folder("bags", time.strftime("rig_%Y%m%d_%H%M%S")))
     try:
-        return cmd_simulate(args)
+        return run(args)
     except BaseException:
         from sma_nodes.files import remove_if_empty
 
         remove_if_empty(args.bag)
         raise
+
+
+def cmd_realtime(args: argparse.Namespace) -> int:
+    from sma_nodes.rig import run_realtime
+
+    if args.attach:
+        raise UsageError("--realtime starts its own nodes: it cannot --attach")
+    if not 0 <= args.priority <= 99:
+        raise UsageError(f"--priority {args.priority}: must be in [0, 99]")
+    config = config_from_args(args)
+    summary = run_realtime(config, args.bag, timing=args.timing, priority=args.priority,
+                           executor=args.executor, timeout=args.timeout, compose=args.compose)
+    if args.json:
+        print_json(summary)
+    else:
+        print(format_realtime(summary))
+    return 0
+
+
+def format_realtime(summary: dict) -> str:
+    stats = summary["realtime"]
+
+    def line(name: str, figures: dict) -> str:
+        if figures["p50_ms"] is None:
+            return f"{name:22s} -"
+        return (f"{name:22s} p50 {figures['p50_ms']:.3f} ms, p99 {figures['p99_ms']:.3f} ms, "
+                f"max {figures['max_ms']:.3f} ms")
+
+    answered = stats["answered_fraction"]
+    return "\n".join([
+        f"realtime run at {stats['period_nominal_ms']:g} ms ({summary['timing']}), "
+        f"{stats['steps']} steps in {stats['wall_s']:.3f} s wall, {stats['sim_s']:.3f} s sim "
+        f"(drift {stats['drift'] or 0:.2e})",
+        line("step period", stats["period"]), line("period error", stats["period_error"]),
+        line("answer latency", stats["answer_latency"]),
+        f"{'answered in time':22s} {stats['answered']} of {stats['steps']} "
+        f"({(answered or 0) * 100:.2f} %)",
+        f"{'missed deadlines':22s} {stats['missed']}; late steps {stats['late']} "
+        f"(> 10 % of a period)",
+        f"bag: {summary['bag']}"])
 
 
 def load_plugins(argv: Sequence[str]) -> None:

@@ -49,10 +49,11 @@ def run_summary(config: RunConfig, result, backend: str) -> dict:
 
 def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
             csv: str | None = None, executor: str = "events", timeout: float = 10.0,
-            attach: str | None = None, force: bool = False) -> dict:
-    """One run, streamed to a CSV file and/or recorded to a bag; its summary. Both targets
-    are checked before anything starts: an existing CSV file is replaced only with
-    ``force``, a bag folder must be new (or empty)."""
+            attach: str | None = None, force: bool = False, compose: bool = False) -> dict:
+    """One run, streamed to a CSV file and/or recorded to a bag; its summary (``compose``:
+    through the graph on a composed rig). Both targets are checked before anything starts:
+    an existing CSV file is replaced only with ``force``, a bag folder must be new (or
+    empty)."""
     if csv:
         check_new_file(csv, "--csv", force)
     if bag:
@@ -66,7 +67,7 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
             from sma_nodes.rig import run_graph
 
             result = run_graph(config, bag=bag, executor=executor, timeout=timeout,
-                               attach=attach)
+                               attach=attach, compose=compose)
             if sink:
                 sink(result.trajectory)
         else:
@@ -137,7 +138,7 @@ def optimise_job(config: RunConfig, settings: OptimiseSettings,
 
 
 def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, executor: str,
-             timeout: float, attach: str | None,
+             timeout: float, attach: str | None, compose: bool,
              say: Callable[[str], None]) -> tuple[list[str], bool]:
     """Optimise one frequency in process, verify the optimum through the ROS graph with the
     run recorded to ``bag_dir``, evaluate that bag offline; report lines next to the thesis's
@@ -153,7 +154,8 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
     local = simulate(best)
     bag = new_folder(bag_dir, time.strftime(f"main_{name}_%Y%m%d_%H%M%S"))  # its own
     say(f"2. verifying through the ROS graph (3 node processes), recording {bag}")
-    graph = run_graph(best, bag=bag, executor=executor, timeout=timeout, attach=attach)
+    graph = run_graph(best, bag=bag, executor=executor, timeout=timeout, attach=attach,
+                      compose=compose)
     say(f"3. evaluating {bag} offline")
     offline = evaluate_bag(bag)
     names = best.controller.names()

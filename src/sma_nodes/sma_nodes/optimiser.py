@@ -48,6 +48,7 @@ class OptimiseSettings:
     executor: str = "events"
     timeout: float = 10.0
     rig_namespace: str | None = None  # graph: attach to running nodes instead of starting them
+    compose: bool = False  # graph: the rig's nodes in this process (compose.ComposedRig)
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -160,12 +161,14 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
             stack.callback(journal.close)
         if settings.backend == "graph":
             from sma_nodes.files import new_folder, remove_if_empty
-            from sma_nodes.rig import Rig
+            from sma_nodes.rig import make_rig
 
             attach = settings.rig_namespace is not None
-            rig = stack.enter_context(Rig(config, executor=settings.executor,
-                                          timeout=settings.timeout,
-                                          namespace=settings.rig_namespace, spawn=not attach))
+            rig = stack.enter_context(make_rig(config, settings.compose,
+                                               executor=settings.executor,
+                                               timeout=settings.timeout,
+                                               namespace=settings.rig_namespace,
+                                               spawn=not attach))
             # a folder of this optimisation's own, even if another starts in the same second
             folder = new_folder(settings.bag_dir, time.strftime("optimise_%Y%m%d_%H%M%S"))
             stack.callback(remove_if_empty, folder)

@@ -68,6 +68,9 @@ class RecorderNode(RigNode):
                                 extra={"config": config} if config else None)
 
     def on_message(self, key: str, raw: bytes) -> None:
+        if self.writer.closed:  # a late message of a finished run: never in the next bag
+            self.warn_once("closed", f"a {key} message after the bag was finished: dropped")
+            return
         if self.error:
             return
         self.counts[key] += 1
