@@ -18,13 +18,14 @@ def test_composed_runs_equal_the_core_and_take_new_gains(domain, tmp_path):
     """Two runs on one composed rig (the second with other gains, recorded to a bag): each
     equals the in-process core to 1e-12, and the bag's cost equals it too."""
     with ComposedRig(CONFIG) as rig:
-        assert rig.processes == {} and set(rig.nodes) == {"plant", "controller", "reference"}
-        assert all(node.context is rig.context for node in rig.nodes.values())
+        assert rig.processes == {}
+        assert set(rig.components) == set(rig.nodes) == {"plant", "controller", "reference"}
+        assert all(node.context is rig.context for node in rig.components.values())
         assert_same_run(rig.run(), CONFIG)
         other = Gains(5.3877, 4.577, 5.1752)
         second = rig.run(other, bag=tmp_path / "second")
         assert_same_run(second, CONFIG.with_gains(other))
-        assert rig.nodes["controller"].param("kp") == other.kp  # set through its service
+        assert rig.components["controller"].param("kp") == other.kp  # set through its service
     local = simulate(CONFIG.with_gains(other))
     assert evaluate_bag(tmp_path / "second").costs.j1 == pytest.approx(local.costs.j1,
                                                                          rel=1e-12)

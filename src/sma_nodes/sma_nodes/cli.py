@@ -856,10 +856,16 @@ def cmd_params(args: argparse.Namespace) -> int:
 def cmd_rig(args: argparse.Namespace) -> int:
     import time
 
+    if args.realtime and args.controller == "external":
+        raise UsageError("--realtime: --controller external runs in lockstep only")
     run = cmd_realtime if args.realtime else cmd_simulate
     if args.bag:
         return run(args)
-    config_from_args(args)  # a bad run is refused before the folder is made
+    # a bad run is refused before the folder is made
+    if args.controller == "external":
+        external_run(args)
+    else:
+        config_from_args(args)
     if args.csv:
         check_new_file(args.csv, "--csv", args.force)
     args.bag = str(new_folder("bags", time.strftime("rig_%Y%m%d_%H%M%S")))
