@@ -21,9 +21,10 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/foxglove", ["share/foxglove/sma_rig.json"]),
     ],
     python_requires=">=3.10",
-    install_requires=["numpy", "scipy", "mcap", "pyyaml"],
+    install_requires=["numpy", "scipy", "mcap", "pyyaml", "rosbags"],
     extras_require={"fast": ["numba"], "plots": ["matplotlib"]},
     zip_safe=True,
     maintainer="sma_nodes developers",

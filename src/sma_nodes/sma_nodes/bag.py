@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import mmap
+import os
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ import numpy as np
 import yaml
 
 from sma_nodes import __version__, topics
-from sma_nodes.core import Costs, RunConfig, compute_costs, reference_from_dict
+from sma_nodes.core import Costs, RunConfig, SquareWave, Step, compute_costs, reference_from_dict
 from sma_nodes.errors import BagError
 from sma_nodes.topics import CDR_LE
 
@@ -59,48 +60,96 @@ def encode_clock(t_ns: np.ndarray) -> list[bytes]:
 
 
 def bag_paths(path: str | Path) -> tuple[Path, Path]:
-    """(bag folder, .mcap file) for a bag folder or a path to its .mcap file."""
+    """(bag folder, first .mcap file) for a bag folder or a path to one of its files."""
     path = Path(path)
-    if path.suffix == ".mcap":
+    if path.suffix in (".mcap", ".db3"):
         return path.parent, path
     return path, path / f"{path.name}_0.mcap"
 
 
-class BagWriter:
-    """Writes one run as a rosbag2 bag; messages must come in time order."""
+class _WriteThrough:
+    """A file that hands every write to the OS at once (no user-space buffer): a recorder
+    killed with SIGKILL then loses only the chunk it was filling, never a written one. Not a
+    ``RawIOBase``, so that the mcap writer does not wrap it in a buffer again. Created with
+    O_EXCL: an existing file is never overwritten."""
 
-    def __init__(self, path: str | Path, config: RunConfig | None = None, namespace: str = "",
-                 clock_topic: str = topics.CLOCK, extra: dict | None = None,
-                 chunk_size: int = CHUNK_BYTES) -> None:
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self.position = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data).cast("B")
+        while view:
+            written = os.write(self.fd, view)
+            view = view[written:]
+            self.position += written
+        return len(data)
+
+    def tell(self) -> int:
+        return self.position
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+def _create_folder(folder: Path) -> None:
+    if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+        raise BagError(f"{folder}: exists and is not empty; choose a new bag path")
+    folder.mkdir(parents=True, exist_ok=True)
+
+
+class BagWriter:
+    """Writes one run as a rosbag2 bag (what Jazzy's rosbag2 writes with the MCAP storage, plus
+    the run record ``sma_nodes.run``); messages must come in time order."""
+
+    def __init__(self, path: str | Path, config: RunConfig | dict | None = None,
+                 namespace: str = "", clock_topic: str = topics.CLOCK,
+                 extra: dict | None = None, chunk_size: int = CHUNK_BYTES,
+                 qos: dict = topics.DATA_QOS) -> None:
         from mcap.writer import CompressionType, Writer
 
         self.folder, self.file_path = bag_paths(path)
-        if self.folder.exists() and any(self.folder.iterdir()):
-            raise BagError(f"{self.folder}: exists and is not empty; choose a new bag path")
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.file_path, "wb")  # noqa: SIM115 - closed in close()
+        _create_folder(self.folder)
+        self._file = _WriteThrough(self.file_path)
         self._writer = Writer(self._file, chunk_size=chunk_size,
                               compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library=f"sma_nodes {__version__}")
         schema_ids = {name: self._writer.register_schema(name=name, encoding="ros2msg",
                                                          data=text.encode())
                       for name, text in topics.MSG_DEFINITIONS.items()}
-        qos = topics.qos_yaml(topics.DATA_QOS)
+        self.qos = topics.qos_profiles(qos)
+        qos_text = topics.qos_yaml(qos)
         self.topic_names = {key: (clock_topic if key == topics.CLOCK
                                   else topics.resolve(namespace, key))
                             for key in topics.RECORDED}
         self._channels = {key: self._writer.register_channel(
             topic=self.topic_names[key], message_encoding="cdr",
-            schema_id=schema_ids[kind], metadata={"offered_qos_profiles": qos})
+            schema_id=schema_ids[kind],
+            metadata={"offered_qos_profiles": qos_text,
+                      "topic_type_hash": topics.TYPE_HASHES[kind]})
             for key, kind in topics.RECORDED.items()}
         self.counts = dict.fromkeys(topics.RECORDED, 0)
         self.first_ns: int | None = None
         self.last_ns = 0
+        self.has_record = False
+        self.closed = False
+        if config is not None or extra:
+            self.add_run_record(config, extra)
+
+    def add_run_record(self, config: RunConfig | dict | None, extra: dict | None = None) -> None:
+        """The run record (MCAP metadata ``sma_nodes.run``): the package version and the run's
+        configuration as JSON (``RunConfig.describe()``). May come at any time before close."""
         info = {"package_version": __version__, **(extra or {})}
         if config is not None:
-            info["config"] = json.dumps(config.describe())
+            info["config"] = json.dumps(config if isinstance(config, dict)
+                                        else config.describe())
         self._writer.add_metadata(RUN_METADATA, {k: str(v) for k, v in info.items()})
-        self.closed = False
+        self.has_record = self.has_record or "config" in info
 
     def write(self, key: str, t_ns: int, payload: bytes) -> None:
         """One serialized message on rig topic ``key`` with log time ``t_ns``."""
@@ -130,14 +179,20 @@ class BagWriter:
                 self.write(key, t, payloads[key][k])
 
     def close(self) -> None:
-        """Finish the MCAP file (summary, indexes) and write ``metadata.yaml``."""
+        """Finish the bag: the ``rosbag2`` metadata record, summary and indexes, footer, and
+        ``metadata.yaml`` (never over an existing one)."""
         if self.closed:
             return
         self.closed = True
+        start = self.first_ns or 0
+        info = bag_metadata(
+            [(self.file_path.name, start, self.last_ns - start, sum(self.counts.values()))],
+            [(self.topic_names[key], kind, self.qos, topics.TYPE_HASHES[kind],
+              self.counts[key]) for key, kind in topics.RECORDED.items()])
+        self._writer.add_metadata("rosbag2", rosbag2_record(info))
         self._writer.finish()
         self._file.close()
-        write_metadata_yaml(self.folder, self.file_path.name, self.topic_names, self.counts,
-                            self.first_ns or 0, self.last_ns - (self.first_ns or 0))
+        write_metadata_yaml(self.folder, info)
 
     def __enter__(self) -> BagWriter:
         return self
@@ -146,34 +201,48 @@ class BagWriter:
         self.close()
 
 
-def write_metadata_yaml(folder: Path, file_name: str, topic_names: dict, counts: dict,
-                        start_ns: int, duration_ns: int) -> None:
-    """rosbag2's ``metadata.yaml`` (version 9, as Jazzy writes it)."""
-    total = sum(counts.values())
-    qos = topics.qos_yaml(topics.DATA_QOS)
-    info = {"rosbag2_bagfile_information": {
+def bag_metadata(files: list[tuple[str, int, int, int]],
+                 topic_rows: list[tuple[str, str, list, str, int]],
+                 storage: str = "mcap") -> dict:
+    """rosbag2's bag information, version 9, as Jazzy writes it: ``files`` as (name, start ns,
+    duration ns, messages), ``topic_rows`` as (name, type, QoS list, RIHS01 hash, messages)."""
+    start = min((f[1] for f in files if f[3]), default=0)
+    end = max((f[1] + f[2] for f in files if f[3]), default=0)
+    return {
         "version": 9,
-        "storage_identifier": "mcap",
-        "duration": {"nanoseconds": int(duration_ns)},
-        "starting_time": {"nanoseconds_since_epoch": int(start_ns)},
-        "message_count": total,
+        "storage_identifier": storage,
+        "duration": {"nanoseconds": int(end - start)},
+        "starting_time": {"nanoseconds_since_epoch": int(start)},
+        "message_count": int(sum(f[3] for f in files)),
         "topics_with_message_count": [
-            {"topic_metadata": {"name": topic_names[key], "type": kind,
-                                "serialization_format": "cdr", "offered_qos_profiles": qos,
-                                "type_description_hash": ""},
-             "message_count": counts[key]}
-            for key, kind in topics.RECORDED.items()],
+            {"topic_metadata": {"name": name, "type": kind, "serialization_format": "cdr",
+                                "offered_qos_profiles": qos, "type_description_hash": digest},
+             "message_count": int(count)}
+            for name, kind, qos, digest, count in topic_rows],
         "compression_format": "",
         "compression_mode": "",
-        "relative_file_paths": [file_name],
-        "files": [{"path": file_name,
-                   "starting_time": {"nanoseconds_since_epoch": int(start_ns)},
-                   "duration": {"nanoseconds": int(duration_ns)},
-                   "message_count": total}],
+        "relative_file_paths": [f[0] for f in files],
+        "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": int(t0)},
+                   "duration": {"nanoseconds": int(duration)}, "message_count": int(count)}
+                  for name, t0, duration, count in files],
         "custom_data": None,
         "ros_distro": "jazzy",
-    }}
-    (folder / "metadata.yaml").write_text(yaml.safe_dump(info, sort_keys=False))
+    }
+
+
+def rosbag2_record(info: dict) -> dict[str, str]:
+    """The MCAP metadata record ``rosbag2`` of Jazzy's MCAP storage plugin."""
+    return {"serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": "jazzy"}
+
+
+def write_metadata_yaml(folder: Path, info: dict) -> None:
+    """``metadata.yaml`` (created, never overwritten)."""
+    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
+    try:
+        with open(folder / "metadata.yaml", "x", encoding="utf-8") as handle:
+            handle.write(text)
+    except FileExistsError:
+        raise BagError(f"{folder / 'metadata.yaml'}: exists; not overwritten") from None
 
 
 # ---------------------------------------------------------------- reading
@@ -182,28 +251,56 @@ def write_metadata_yaml(folder: Path, file_name: str, topic_names: dict, counts:
 class Channel:
     topic: str
     schema: str
+    metadata: dict[str, str] = field(default_factory=dict)
     log_time: list[np.ndarray] = field(default_factory=list)
     payload: list[np.ndarray] = field(default_factory=list)  # V8 values of 12-byte messages
-    other: list[tuple[int, bytes]] = field(default_factory=list)  # messages of other sizes
+    other: list[tuple[int, bytes]] = field(default_factory=list)  # messages of other kinds
 
     def times(self) -> np.ndarray:
-        return np.concatenate(self.log_time) if self.log_time else np.empty(0, np.uint64)
+        return np.concatenate(self.log_time) if self.log_time else np.empty(0, np.int64)
 
     def values(self) -> np.ndarray:
         """The Float64 values (in file order)."""
         if self.other:
             raise BagError(f"topic {self.topic}: {len(self.other)} message(s) are not "
-                           "12-byte CDR Float64 payloads")
+                           "CDR std_msgs/Float64 payloads")
         raw = np.concatenate(self.payload) if self.payload else np.empty(0, "V8")
         return raw.view("<f8")
 
     def count(self) -> int:
         return sum(len(t) for t in self.log_time) + len(self.other)
 
+    def settle(self) -> None:
+        """Decode the messages the bulk path left aside (big-endian CDR, or another rosbag2
+        writer's framing) where they are Float64 or Clock, and restore time order."""
+        if not self.other or self.schema not in (topics.FLOAT64, topics.CLOCK_TYPE):
+            return
+        decoded = [(t, _cdr_value(p, self.schema)) for t, p in self.other]
+        if any(v is None for _, v in decoded):
+            return
+        times = self.times().tolist() + [t for t, _ in decoded]
+        raw = [np.concatenate(self.payload)] if self.payload else []
+        raw.append(np.frombuffer(b"".join(v for _, v in decoded), "V8"))
+        order = np.argsort(np.array(times, dtype=np.int64), kind="stable")
+        self.log_time = [np.array(times, dtype=np.int64)[order]]
+        self.payload = [np.concatenate(raw)[order]]
+        self.other = []
+
+
+def _cdr_value(payload: bytes, schema: str) -> bytes | None:
+    """The 8 value bytes (little endian) of a CDR Float64 or Clock payload of either byte
+    order (plain or XCDR2 encapsulation; the value sits right after the 4-byte header)."""
+    if len(payload) < 12 or payload[0] != 0:
+        return None
+    order = "<" if payload[1] & 1 else ">"
+    if schema == topics.FLOAT64:
+        return struct.pack("<d", *struct.unpack_from(order + "d", payload, 4))
+    return struct.pack("<iI", *struct.unpack_from(order + "iI", payload, 4))
+
 
 @dataclass
 class Bag:
-    """What was read: channels by topic, MCAP metadata records, and how the file ended."""
+    """What was read: channels by topic, MCAP metadata records, and how the files ended."""
 
     path: Path
     channels: dict[str, Channel]
@@ -211,6 +308,23 @@ class Bag:
     chunks: int
     truncated: bool
     unread_bytes: int
+    storage: str = "mcap"
+    files: list[Path] = field(default_factory=list)
+
+    def find(self, key: str, namespace: str | None = None, topic: str | None = None) -> Channel:
+        """The channel of rig topic ``key``: the exact ``topic`` if given, else ``key`` under
+        ``namespace`` if given, else the one topic whose last name component is ``key``."""
+        if topic or namespace is not None:
+            name = "/" + topic.strip("/") if topic else topics.resolve(namespace, key.strip("/"))
+            if key == topics.CLOCK and not topic and namespace:
+                name = topics.resolve(namespace, "clock")
+            channel = self.channels.get(name)
+            if channel is None or not channel.count():
+                present = sorted(t for t, c in self.channels.items() if c.count())
+                raise BagError(f"{self.path}: no topic '{name}' with messages in the bag "
+                               f"(it has {present or 'none'})")
+            return channel
+        return self.topic(key)
 
     def topic(self, key: str) -> Channel:
         """The channel of rig topic ``key`` (matched on the last name component)."""
@@ -223,15 +337,30 @@ class Bag:
                            f"(it has {present or 'none'})")
         if len(found) > 1:
             raise BagError(f"{self.path}: several '{name}' topics "
-                           f"({sorted(c.topic for c in found)}); keep one rig per bag")
+                           f"({sorted(c.topic for c in found)}); pick one rig with "
+                           "--namespace")
         return found[0]
 
     def run_config(self) -> dict:
-        info = self.metadata.get(RUN_METADATA)
-        if not info or "config" not in info:
+        config = self.run_record()
+        if config is None:
             raise BagError(f"{self.path}: no '{RUN_METADATA}' metadata with the run's "
                            "configuration")
-        return json.loads(info["config"])
+        return config
+
+    def run_record(self) -> dict | None:
+        """The run's configuration stored by the recorder (``RunConfig.describe()``), if any."""
+        info = self.metadata.get(RUN_METADATA)
+        if not info or "config" not in info:
+            return None
+        try:
+            config = json.loads(info["config"])
+        except ValueError as error:
+            raise BagError(f"{self.path}: the '{RUN_METADATA}' record is not JSON "
+                           f"({error})") from None
+        if not isinstance(config, dict):
+            raise BagError(f"{self.path}: the '{RUN_METADATA}' record is not a JSON object")
+        return config
 
 
 class _Cursor:
@@ -296,14 +425,16 @@ class _Scanner:
         run = run[: bad[0]] if len(bad) else run
         if not len(run):
             raise BagError(f"{self.path}: message record at byte {pos} overruns its container")
+        little = run["cdr"] == np.frombuffer(CDR_LE, "V4")[0]
         for channel_id in np.unique(run["channel"]).tolist():
             channel = self._channel(channel_id)
-            mine = run[run["channel"] == channel_id]
-            if (mine["cdr"] != np.frombuffer(CDR_LE, "V4")[0]).any():
-                raise BagError(f"{self.path}: topic {channel.topic} has a payload that is not "
-                               "little-endian CDR")
-            channel.log_time.append(mine["log_time"].astype(np.int64))
-            channel.payload.append(mine["value"].copy())
+            mine = run["channel"] == channel_id
+            plain = run[mine & little]
+            channel.log_time.append(plain["log_time"].astype(np.int64))
+            channel.payload.append(plain["value"].copy())
+            for odd in run[mine & ~little]:  # another CDR framing: decoded by settle()
+                channel.other.append((int(odd["log_time"]),
+                                      odd["cdr"].tobytes() + odd["value"].tobytes()))
         return pos + len(run) * MESSAGE12.itemsize
 
     def _channel(self, channel_id: int) -> Channel:
@@ -320,8 +451,11 @@ class _Scanner:
         elif op == OP_CHANNEL:
             channel_id, schema_id = body.take("<HH")
             topic = body.string()
+            _encoding = body.string()
+            metadata = body.string_map()
             if channel_id not in self.channels:
-                self.channels[channel_id] = Channel(topic, self.schemas.get(schema_id, ""))
+                self.channels[channel_id] = Channel(topic, self.schemas.get(schema_id, ""),
+                                                    metadata)
         elif op == OP_MESSAGE:
             channel_id, _sequence, log_time, _publish = body.take("<HIQQ")
             payload = bytes(data[body.pos:end])
@@ -364,16 +498,17 @@ class _Scanner:
         self.records(records, 0, len(records))
 
 
-def read_bag(path: str | Path, allow_truncated: bool = False) -> Bag:
-    """Read a bag (folder or .mcap). A file cut short (a killed recorder) raises BagError unless
-    ``allow_truncated``: then every complete record before the cut is returned."""
-    folder, file_path = bag_paths(path)
-    if not file_path.exists() and folder.is_dir():
-        candidates = sorted(folder.glob("*.mcap"))
-        if candidates:
-            file_path = candidates[0]
-    if not file_path.is_file():
-        raise BagError(f"{path}: no such bag (expected a folder with an .mcap file, or a file)")
+@dataclass
+class _FileScan:
+    channels: list[Channel]
+    metadata: dict[str, dict[str, str]]
+    chunks: int
+    truncated: bool
+    unread: int
+
+
+def _scan_mcap(file_path: Path) -> _FileScan:
+    """Every complete record of one MCAP file (and whether it ends without a footer)."""
     scanner = _Scanner(file_path)
     with open(file_path, "rb") as handle:
         size = file_path.stat().st_size
@@ -404,11 +539,133 @@ def read_bag(path: str | Path, allow_truncated: bool = False) -> Bag:
                                "properly, so it is damaged, not cut short)")
         finally:
             data.close()
-    if truncated and not allow_truncated:
-        raise BagError(f"{file_path}: truncated (no footer); {chunks} complete chunk(s) "
-                       f"readable, {unread} byte(s) after them lost")
-    return Bag(file_path, {c.topic: c for c in scanner.channels.values()}, scanner.metadata,
-               chunks, truncated, unread)
+    return _FileScan(list(scanner.channels.values()), scanner.metadata, chunks, truncated,
+                     unread)
+
+
+def _load_metadata(folder: Path) -> dict | None:
+    """The bag information of ``folder/metadata.yaml``, or None when there is none."""
+    path = folder / "metadata.yaml"
+    if not path.is_file():
+        return None
+    try:
+        info = yaml.safe_load(path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        if not isinstance(info, dict):
+            raise TypeError("not a mapping")
+    except (yaml.YAMLError, TypeError, KeyError, UnicodeDecodeError) as error:
+        raise BagError(f"{path}: not a rosbag2 metadata file ({error})") from None
+    return info
+
+
+def bag_files(path: str | Path) -> tuple[Path, list[Path], dict | None]:
+    """(folder, storage files in order, bag information) of a bag folder or one of its files.
+
+    A folder's files are those its ``metadata.yaml`` lists (``relative_file_paths``: every file
+    of a split bag); a folder without one (a recorder that never finished) holds its
+    ``.mcap`` files in name order."""
+    path = Path(path)
+    if path.is_file():
+        return path.parent, [path], None
+    if not path.is_dir():
+        raise BagError(f"{path}: no such bag (expected a folder with an .mcap or .db3 file, "
+                       "or a file)")
+    info = _load_metadata(path)
+    if info is not None:
+        names = info.get("relative_file_paths") or [f.get("path") for f in info.get("files", [])]
+        files = [path / str(name) for name in names]
+        missing = [f.name for f in files if not f.is_file()]
+        if missing or not files:
+            raise BagError(f"{path}: metadata.yaml lists files that are missing "
+                           f"({missing or 'none listed'})")
+        return path, files, info
+    files = sorted(path.glob("*.mcap"), key=lambda f: (len(f.name), f.name))
+    if not files:
+        raise BagError(f"{path}: no such bag (expected a folder with an .mcap or .db3 file "
+                       "and metadata.yaml, or a file)")
+    return path, files, None
+
+
+def _recover_hint(folder: Path) -> str:
+    return f"run `sma-rig bag recover {folder}` to rebuild it from its complete chunks"
+
+
+def read_bag(path: str | Path, allow_truncated: bool = False) -> Bag:
+    """Read a bag (folder or file): MCAP with the fast bulk decoder (every file of a split
+    bag), other storage (SQLite3, compressed files or messages) through ``rosbags``.
+
+    A file cut short (a killed recorder) raises BagError naming ``sma-rig bag recover`` unless
+    ``allow_truncated``: then every complete record before the cut is returned."""
+    folder, files, info = bag_files(path)
+    storage = (info or {}).get("storage_identifier") or (
+        "sqlite3" if files[0].suffix == ".db3" else "mcap")
+    compressed = (info or {}).get("compression_mode") in ("file", "message", "FILE", "MESSAGE")
+    label = Path(path) if Path(path).is_file() else folder
+    if storage != "mcap" or compressed or any(f.suffix != ".mcap" for f in files):
+        return _read_rosbags(label, folder, files, storage)
+    channels: dict[str, Channel] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    chunks = unread = 0
+    truncated = False
+    for file_path in files:
+        scan = _scan_mcap(file_path)
+        chunks += scan.chunks
+        unread += scan.unread
+        if scan.truncated:
+            truncated = True
+            if not allow_truncated:
+                raise BagError(f"{file_path}: truncated (no footer: its writer did not finish "
+                               f"it; {scan.chunks} complete chunk(s) readable); "
+                               f"{_recover_hint(folder)}")
+        for name, record in scan.metadata.items():
+            metadata.setdefault(name, record)
+        for channel in scan.channels:
+            known = channels.setdefault(channel.topic, Channel(channel.topic, channel.schema,
+                                                               channel.metadata))
+            known.log_time += channel.log_time
+            known.payload += channel.payload
+            known.other += channel.other
+    for channel in channels.values():
+        channel.settle()
+    return Bag(label, channels, metadata, chunks, truncated, unread, storage, files)
+
+
+def _read_rosbags(label: Path, folder: Path, files: list[Path], storage: str) -> Bag:
+    """Other writers' storage through ``rosbags`` (a well-kept rosbag2 reader): SQLite3
+    (Humble/Iron's default), file- or message-compressed bags."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+
+    if not (folder / "metadata.yaml").is_file():
+        raise BagError(f"{label}: a {storage} bag needs its folder's metadata.yaml")
+    channels: dict[str, Channel] = {}
+    rows: dict[str, tuple[list[int], list[bytes]]] = {}
+    try:
+        with Reader(folder) as reader:
+            for connection in reader.connections:
+                channels.setdefault(connection.topic, Channel(connection.topic,
+                                                              connection.msgtype))
+                rows.setdefault(connection.topic, ([], []))
+            for connection, timestamp, raw in reader.messages():
+                channel = channels[connection.topic]
+                value = (_cdr_value(bytes(raw), channel.schema)
+                         if channel.schema in (topics.FLOAT64, topics.CLOCK_TYPE) else None)
+                if value is None:
+                    channel.other.append((timestamp, bytes(raw)))
+                else:
+                    rows[connection.topic][0].append(timestamp)
+                    rows[connection.topic][1].append(value)
+    except (ReaderError, OSError, ValueError, KeyError) as error:
+        raise BagError(f"{label}: cannot read the {storage} bag ({error})") from None
+    except Exception as error:  # sqlite3 and decompressors raise their own error types
+        raise BagError(f"{label}: cannot read the {storage} bag "
+                       f"({type(error).__name__}: {error})") from None
+    for topic, (times, values) in rows.items():
+        if times:
+            channel = channels[topic]
+            order = np.argsort(np.array(times, dtype=np.int64), kind="stable")
+            channel.log_time = [np.array(times, dtype=np.int64)[order]]
+            channel.payload = [np.frombuffer(b"".join(values), "V8")[order]]
+    return Bag(label, channels, {}, 0, False, 0, storage, files)
 
 
 REPLAY_ORDER = (topics.CLOCK, topics.CONTRACTION, topics.TEMPERATURE, topics.REFERENCE,
@@ -440,33 +697,233 @@ def timeline(bag: Bag, keys: list[str]) -> tuple[np.ndarray, np.ndarray, list[by
     return t[order], w[order], [payloads[i] for i in order.tolist()]
 
 
+# ---------------------------------------------------------------- recovery
+
+def recover_bag(path: str | Path, out: str | Path | None = None) -> dict:
+    """Rebuild an unfinished bag (its recorder died) as a complete one: every complete record
+    of its MCAP file(s) - so every complete chunk - copied through the ``mcap`` library into a
+    new bag folder with summary, footer, the ``rosbag2`` record and ``metadata.yaml``. What was
+    lost is at most the chunk the writer was filling (``CHUNK_BYTES`` of messages, uncompressed)
+    and the torn record after it. The source is left untouched; ``out`` (default
+    ``<bag>_recovered``) must not exist."""
+    from mcap.reader import make_reader  # noqa: F401 - fails early if mcap is missing
+    from mcap.records import Channel as ChannelRecord
+    from mcap.records import Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
+    folder, files, info = bag_files(path)
+    if any(f.suffix != ".mcap" for f in files):
+        raise BagError(f"{folder}: only MCAP bags can be recovered")
+    scans = [_scan_mcap(f) for f in files]  # validates every file, reports damage
+    if info is not None and not any(s.truncated for s in scans):
+        raise BagError(f"{folder}: the bag is complete (metadata.yaml and footer); nothing "
+                       "to recover")
+    target = Path(out) if out else folder.with_name(folder.name + "_recovered")
+    if target.exists():
+        raise BagError(f"{target}: exists; choose another --out (nothing is overwritten)")
+    _create_folder(target)
+    file_rows, counts, kinds, qos, hashes, lost = [], {}, {}, {}, {}, 0
+    for index, (source, scan) in enumerate(zip(files, scans, strict=True)):
+        name = f"{target.name}_{index}.mcap"
+        handle = _WriteThrough(target / name)
+        writer = Writer(handle, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library=f"sma_nodes {__version__} (recovered)")
+        schemas, channels, topic_of = {}, {}, {}
+        first, last, total = None, 0, 0
+        with open(source, "rb") as stream:
+            records = StreamReader(stream, validate_crcs=True).records
+            while True:
+                try:
+                    record = next(records)
+                except StopIteration:
+                    break
+                except Exception:  # the torn end: mcap raises its own error types
+                    break
+                if isinstance(record, Schema):
+                    schemas[record.id] = (writer.register_schema(record.name, record.encoding,
+                                                                 record.data), record.name)
+                elif isinstance(record, ChannelRecord) and record.id not in channels:
+                    schema_id, kind = schemas.get(record.schema_id, (0, ""))
+                    channels[record.id] = writer.register_channel(
+                        record.topic, record.message_encoding, record.metadata, schema_id)
+                    topic_of[record.id] = record.topic
+                    kinds[record.topic] = kind
+                    hashes[record.topic] = record.metadata.get(
+                        "topic_type_hash", topics.TYPE_HASHES.get(kind, ""))
+                    qos[record.topic] = _qos_list(record.metadata.get("offered_qos_profiles"))
+                    counts.setdefault(record.topic, 0)
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    writer.add_message(channels[record.channel_id], record.log_time,
+                                       record.data, record.publish_time, record.sequence)
+                    counts[topic_of[record.channel_id]] += 1
+                    first = record.log_time if first is None else min(first, record.log_time)
+                    last = max(last, record.log_time)
+                    total += 1
+                elif isinstance(record, Metadata) and record.name != "rosbag2":
+                    writer.add_metadata(record.name, record.metadata)
+        lost += scan.unread
+        file_rows.append((name, first or 0, last - (first or 0), total))
+        if index == len(files) - 1:
+            info_out = bag_metadata(file_rows, [(t, kinds[t], qos[t], hashes[t], counts[t])
+                                                for t in counts])
+            writer.add_metadata("rosbag2", rosbag2_record(info_out))
+        writer.finish()
+        handle.close()
+    write_metadata_yaml(target, info_out)
+    return {"bag": str(target), "source": str(folder), "files": len(files),
+            "messages": sum(counts.values()), "chunks": sum(s.chunks for s in scans),
+            "lost_bytes": lost, "topics": counts}
+
+
+def _qos_list(text: str | None) -> list:
+    try:
+        value = yaml.safe_load(text) if text else []
+    except yaml.YAMLError:
+        return []
+    return value if isinstance(value, list) else []
+
+
+# ---------------------------------------------------------------- evaluation
+
 @dataclass(frozen=True)
 class Evaluation:
-    """Costs of a recorded run and what they were computed from."""
+    """Costs of a recorded run, what they were computed from, and what was inferred."""
 
     costs: Costs
     samples: int
     sim_time_s: float
-    config: dict
+    config: dict | None
+    reference: dict
+    inferred: dict
 
 
-def evaluate_bag(path: str | Path) -> Evaluation:
-    """J1, J2, J3 of a recorded lockstep run, from the bag alone."""
+def _switch_samples(r: np.ndarray) -> tuple[np.ndarray, float]:
+    """Indices of the samples at which a square wave or step switches (the last sample
+    before each change, and the first and last samples), and its amplitude."""
+    levels = np.unique(r)
+    high = levels[levels != 0.0]
+    if len(high) != 1 or r[0] != 0.0:
+        raise BagError("the recorded reference is not a square wave or step from 0 to one "
+                       f"amplitude (it takes {len(levels)} value(s), r[0] = {r[0]!r})")
+    changes = np.flatnonzero(np.diff(r) != 0.0)
+    if changes[0] != 0:
+        raise BagError("the recorded reference does not rise right after its first sample "
+                       "(t = 0): is the start of the run missing?")
+    return np.concatenate([changes, [len(r) - 1]]), float(high[0])
+
+
+def _fit_wave(t_rel: np.ndarray, switches: np.ndarray, q: float, exact: bool) -> tuple:
+    """The square wave (or step) whose switch times are those of ``switches`` in ``t_rel``;
+    frequency given with the fewest digits that reproduce them (exactly on a grid, within the
+    stamps' scatter otherwise). Returns (reference, tolerance in ns)."""
+    times = t_rel[switches].astype(float)
+    rising = len(switches) - 1  # changes of level
+    if rising == 1:  # a step: one rise, no fall; it lasts until the last sample
+        return Step(duration=float(t_rel[-1]) * 1e-9, amplitude=q), 0.0
+    if rising % 2:
+        raise BagError(f"the recorded reference has {rising} level changes: not a whole "
+                       "number of square-wave cycles (is the bag complete?)")
+    cycles = rising // 2
+    index = np.arange(len(times))
+    slope, intercept = np.polyfit(index, times, 1)
+    scatter = np.abs(times - (intercept + slope * index)).max()
+    tolerance = 0.0 if exact else 2.0 * scatter + 1000.0
+    estimate = 0.5e9 / slope
+    for digits in range(1, 18):
+        frequency = float(f"{estimate:.{digits}g}")
+        wave = SquareWave(frequency=frequency, cycles=cycles, amplitude=q)
+        if np.abs(wave.switch_times_ns() - times).max() <= tolerance:
+            return wave, tolerance
+    raise BagError("the recorded reference's switch times are not those of a square wave "
+                   f"(nearest: {estimate:.6g} Hz)")
+
+
+def evaluate_bag(path: str | Path, namespace: str | None = None,
+                 reference_topic: str | None = None, contraction_topic: str | None = None,
+                 frequency: float | None = None, cycles: int | None = None,
+                 amplitude: float | None = None) -> Evaluation:
+    """J1, J2, J3 of a recorded run, from the bag alone - any rig's bag.
+
+    Topics are found under any namespace (or the given one). The reference is, in this order,
+    the given frequency/cycles/amplitude (overriding or filling in), the run record
+    ``sma_nodes.run``, or the square wave recovered from the recorded ``reference``; whichever it
+    is, it is checked against the recorded reference. Bags stamped on the step grid (the
+    ``reference`` and ``contraction`` log times equal: sim time) are scored exactly; bags
+    stamped at receipt (jitter, an epoch offset, no /clock) pair the k-th message of each topic
+    and are scored on the reference's stamps from its first one, re-timed piecewise linearly so
+    that each switch sample falls on its switch time."""
     bag = read_bag(path)
-    config = bag.run_config()
-    reference = reference_from_dict(config["reference"])
-    contraction, target = bag.topic(topics.CONTRACTION), bag.topic(topics.REFERENCE)
-    t_ns, y = contraction.times(), contraction.values()
+    record = bag.run_record()
+    target = bag.find(topics.REFERENCE, namespace, reference_topic)
+    measured = bag.find(topics.CONTRACTION, namespace, contraction_topic)
     t_ref, r = target.times(), target.values()
-    if not len(t_ns):
-        raise BagError(f"{bag.path}: topic {contraction.topic} has no messages")
-    if len(t_ref) != len(t_ns) or (t_ref != t_ns).any():
-        raise BagError(f"{bag.path}: {target.topic} and {contraction.topic} are not sampled at "
-                       f"the same times ({len(t_ref)} vs {len(t_ns)} messages)")
-    if (np.diff(t_ns) <= 0).any():
-        raise BagError(f"{bag.path}: {contraction.topic} log times are not increasing")
-    if int(t_ns[-1]) != reference.duration_ns:
-        raise BagError(f"{bag.path}: the run ends at {t_ns[-1] * 1e-9:.6f} s, not at "
-                       f"{reference.duration_ns * 1e-9:.6f} s: it is incomplete")
+    t_y, y = measured.times(), measured.values()
+    if not len(t_ref) or not len(t_y):
+        raise BagError(f"{bag.path}: {target.topic} or {measured.topic} has no messages")
+    if len(t_ref) != len(t_y):
+        raise BagError(f"{bag.path}: {len(t_ref)} {target.topic} but {len(t_y)} "
+                       f"{measured.topic} messages: the k-th messages cannot be paired")
+    grid = bool((t_ref == t_y).all())
+    t_rel = t_ref - t_ref[0]
+    if (np.diff(t_rel) <= 0).any():
+        raise BagError(f"{bag.path}: {target.topic} log times are not increasing")
+    switches, q = _switch_samples(r)
+    recovered, tolerance = _fit_wave(t_rel, switches, q, exact=grid)
+    source = "recovered from the recorded reference"
+    reference = recovered
+    if record is not None and "reference" in record:
+        reference, source = reference_from_dict(record["reference"]), "run record"
+    given = {k: v for k, v in (("frequency", frequency), ("cycles", cycles),
+                               ("amplitude", amplitude)) if v is not None}
+    if given:
+        base = reference.describe()
+        if base["kind"] != "square":
+            base = recovered.describe() if isinstance(recovered, SquareWave) else {
+                "kind": "square", "frequency": 1.0, "cycles": 1, "amplitude": q}
+        reference = reference_from_dict({**base, **given})
+        source = f"options ({', '.join(given)}) over the {source}"
+    expected = reference.switch_times_ns()
+    if (isinstance(reference, SquareWave) and len(expected) != len(switches)) or (
+            np.abs(expected[-1] - t_rel[switches[-1]]) > tolerance):
+        raise BagError(f"{bag.path}: the reference ({source}: {reference.describe()}) does "
+                       f"not match the recorded one ({recovered.describe()}): is the bag "
+                       "complete, and the record right?")
+    if isinstance(reference, SquareWave) and (
+            np.abs(expected - t_rel[switches]).max() > tolerance or reference.amplitude != q):
+        raise BagError(f"{bag.path}: the reference ({source}: {reference.describe()}) "
+                       f"does not match the recorded one ({recovered.describe()})")
+    if grid:
+        t_ns = t_rel
+    else:
+        anchors = switches if isinstance(reference, SquareWave) else switches[[0, -1]]
+        marks = expected if isinstance(reference, SquareWave) else expected[[0, -1]]
+        t_ns = np.rint(np.interp(t_rel, t_rel[anchors], marks)).astype(np.int64)
+        if (np.diff(t_ns) <= 0).any():
+            raise BagError(f"{bag.path}: the receipt stamps are too coarse to score")
+    if grid and record is not None and "reference" in record:
+        wanted = reference.values(t_ns)
+        if not np.array_equal(wanted, r):
+            first = int(np.flatnonzero(wanted != r)[0])
+            raise BagError(f"{bag.path}: the recorded reference differs from the run record's "
+                           f"at sample {first} (t = {t_ns[first] * 1e-9:.6f} s)")
     costs = compute_costs(reference, t_ns, r, y)
-    return Evaluation(costs, len(t_ns), float(t_ns[-1]) * 1e-9, config)
+    clock = [c for t, c in bag.channels.items() if t.rstrip("/").split("/")[-1] == "clock"
+             and c.count()]
+    inferred = {
+        "topics": {"reference": target.topic, "contraction": measured.topic,
+                   "clock": clock[0].topic if len(clock) == 1 else None},
+        "samples": len(t_ns), "storage": bag.storage, "files": len(bag.files),
+        "stamping": "grid" if grid else "receipt",
+        "pairing": "equal log times" if grid else "k-th message of each topic",
+        "time_origin_ns": int(t_ref[0]),
+        "reference_source": source,
+        "recovered_reference": recovered.describe(),
+        "run_record": record is not None,
+    }
+    if not grid:
+        inferred["scored_on"] = (f"{target.topic} receipt stamps, re-timed onto the "
+                                 "reference's switch times")
+        inferred["stamp_scatter_ns"] = float(tolerance)
+    return Evaluation(costs, len(t_ns), float(t_ns[-1]) * 1e-9, record, reference.describe(),
+                      inferred)

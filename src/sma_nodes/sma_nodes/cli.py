@@ -224,11 +224,47 @@ def format_costs(summary: dict) -> str:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from sma_nodes.jobs import evaluate_job
 
-    summary = evaluate_job(args.bag)
+    summary = evaluate_job(args.bag, namespace=args.namespace,
+                           reference_topic=args.reference_topic,
+                           contraction_topic=args.contraction_topic,
+                           frequency=args.frequency, cycles=args.cycles,
+                           amplitude=args.amplitude)
     if args.json:
         print_json(summary)
     else:
+        inferred = summary["inferred"]
         print(format_costs(summary))
+        print(f"  {inferred['samples']} samples of {inferred['topics']['reference']} and "
+              f"{inferred['topics']['contraction']}, stamped {inferred['stamping']}; "
+              f"reference: {inferred['reference_source']}")
+    return 0
+
+
+def cmd_bag_recover(args: argparse.Namespace) -> int:
+    from sma_nodes.bag import recover_bag
+
+    result = recover_bag(args.bag, args.out)
+    if args.json:
+        print_json(result)
+    else:
+        print(f"recovered {result['messages']} messages from {result['chunks']} complete "
+              f"chunk(s) into {result['bag']} ({result['lost_bytes']} byte(s) of the torn "
+              f"end dropped); {result['source']} is unchanged")
+    return 0
+
+
+def cmd_bag_layout(args: argparse.Namespace) -> int:
+    from sma_nodes.foxglove import layout
+
+    text = layout(args.namespace)
+    if args.out:
+        try:
+            with open(args.out, "x", encoding="utf-8") as handle:
+                handle.write(text)
+        except FileExistsError:
+            raise UsageError(f"--out {args.out}: exists; not overwritten") from None
+    else:
+        print(text, end="")
     return 0
 
 
@@ -548,10 +584,33 @@ def build_parser() -> argparse.ArgumentParser:
     par.add_argument("--out", metavar="FILE", help="write it here instead of printing it")
     par.set_defaults(handler=cmd_params)
 
-    ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag")
-    ev.add_argument("bag", help="bag folder or its .mcap file")
+    ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag "
+                             "(any rig's: MCAP or SQLite3, grid or receipt stamps)")
+    ev.add_argument("bag", help="bag folder or one of its files")
+    ev.add_argument("--namespace", help="the rig's namespace, if the bag holds several")
+    ev.add_argument("--reference-topic", metavar="TOPIC", help="default: */reference")
+    ev.add_argument("--contraction-topic", metavar="TOPIC", help="default: */contraction")
+    wave = ev.add_argument_group("square wave (default: the run record, else recovered "
+                                 "from the recorded reference)")
+    wave.add_argument("--frequency", type=float, help="Hz")
+    wave.add_argument("--cycles", type=int)
+    wave.add_argument("--amplitude", type=float, help="q, mm")
     ev.add_argument("--json", action="store_true")
     ev.set_defaults(handler=cmd_evaluate)
+
+    bag = commands.add_parser("bag", help="bag tools: recover an unfinished bag, a Foxglove "
+                              "layout")
+    bag_commands = bag.add_subparsers(dest="bag_command", required=True, parser_class=_Parser)
+    rec = bag_commands.add_parser("recover", help="rebuild a bag whose recorder died (every "
+                                  "complete chunk; the source is left as it is)")
+    rec.add_argument("bag", help="the unfinished bag folder or .mcap file")
+    rec.add_argument("--out", help="new bag folder (default: BAG_recovered)")
+    rec.add_argument("--json", action="store_true")
+    rec.set_defaults(handler=cmd_bag_recover)
+    lay = bag_commands.add_parser("layout", help="the Foxglove layout for a rig's topics")
+    lay.add_argument("--namespace", default="", help="the rig's namespace, e.g. /rig1")
+    lay.add_argument("--out", metavar="FILE", help="write it here (a new file)")
+    lay.set_defaults(handler=cmd_bag_layout)
 
     rep = commands.add_parser("replay", help="publish a recorded run's topics and /clock")
     rep.add_argument("bag", help="bag folder or its .mcap file")

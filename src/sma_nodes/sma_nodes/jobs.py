@@ -77,18 +77,21 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
     return summary
 
 
-def evaluate_job(bag: str) -> dict:
+def evaluate_job(bag: str, **options) -> dict:
+    """``sma-rig evaluate``: the costs of any rig's bag and what was inferred (``options``:
+    those of ``bag.evaluate_bag``)."""
     from sma_nodes.bag import evaluate_bag
 
     began = time.perf_counter()
-    evaluation = evaluate_bag(bag)
+    evaluation = evaluate_bag(bag, **options)
     wall = time.perf_counter() - began
-    recorded = evaluation.config
+    recorded = evaluation.config or {}
     return {**evaluation.costs.as_dict(), "samples": evaluation.samples,
             "steps": evaluation.samples - 1, "sim_time_s": evaluation.sim_time_s,
-            "wall_time_s": wall, "bag": str(bag), "reference": recorded["reference"],
+            "wall_time_s": wall, "bag": str(bag), "reference": evaluation.reference,
             "controller": recorded.get("controller")
-            or ({"name": "pid", **recorded["gains"]} if recorded.get("gains") else None)}
+            or ({"name": "pid", **recorded["gains"]} if recorded.get("gains") else None),
+            "run_record": evaluation.config, "inferred": evaluation.inferred}
 
 
 def thesis_row(cost: str, config: RunConfig) -> tuple | None:

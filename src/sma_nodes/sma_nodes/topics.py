@@ -42,6 +42,15 @@ MSG_DEFINITIONS = {
 }
 
 
+# RIHS01 type description hashes (REP-2011), as rclpy reports them for every endpoint
+# (``topic_type_hash``) and Jazzy's rosbag2 writes them (``type_description_hash``); the tests
+# check them against rclpy and against rosbags' own computation.
+TYPE_HASHES = {
+    FLOAT64: "RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a",
+    CLOCK_TYPE: "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564",
+}
+
+
 # The rig's messages travel as raw CDR payloads (rclpy's ``raw=True`` subscriptions and
 # ``publish(bytes)``): a Float64 or a Clock is 12 bytes, and skipping rclpy's message objects
 # takes about a fifth off the cost of every message in the lockstep loop.
@@ -78,13 +87,25 @@ def clock_ns(payload: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+# What rmw reports for a duration that is not set (RMW_DURATION_INFINITE), and Jazzy writes
+INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
+
+
+def qos_profiles(profile: dict) -> list[dict]:
+    """rosbag2's ``offered_qos_profiles`` (version 9: a list of mappings) for one profile."""
+    return [{"history": profile["history"], "depth": profile["depth"],
+             "reliability": profile["reliability"], "durability": profile["durability"],
+             "deadline": dict(INFINITE_DURATION), "lifespan": dict(INFINITE_DURATION),
+             "liveliness": "automatic",
+             "liveliness_lease_duration": dict(INFINITE_DURATION),
+             "avoid_ros_namespace_conventions": False}]
+
+
 def qos_yaml(profile: dict) -> str:
-    """rosbag2's ``offered_qos_profiles`` channel metadata (a YAML list of one profile)."""
-    infinite = "\n    sec: 2147483647\n    nsec: 4294967295"
-    return (f"- history: {profile['history']}\n  depth: {profile['depth']}\n"
-            f"  reliability: {profile['reliability']}\n  durability: {profile['durability']}\n"
-            f"  deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: automatic\n"
-            f"  liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false\n")
+    """The same as the YAML string that MCAP channel metadata ``offered_qos_profiles`` holds."""
+    import yaml
+
+    return yaml.safe_dump(qos_profiles(profile), sort_keys=False)
 
 
 def resolve(namespace: str, topic: str) -> str:
