@@ -4,22 +4,35 @@
 Lockstep: the k-th message of every topic belongs to the k-th ``/clock`` tick and is logged at
 that sim time, exactly. Realtime: messages are logged at their time of receipt. The file is
 finished (summary, ``metadata.yaml``) by ``~/stop`` or at shutdown; a recorder killed before
-that leaves a file whose complete chunks can still be read (at most one chunk, ~1,500 messages,
-is lost).
+that leaves a file from which ``sma-rig bag recover`` rebuilds a complete bag (at most the chunk
+being filled, 64 KiB or ~1,500 messages, is lost).
+
+The run record (``sma_nodes.run``: ``RunConfig.describe()``) that makes a bag scorable is the
+``run_config`` parameter (JSON), or the file ``run_config_file`` names, or - started by hand with
+neither - learned from the graph when the first message arrives: the parameters of the
+``plant``, ``reference`` and (for the gains) ``controller`` nodes of the recorder's namespace,
+read through their parameter services and turned into a config by ``nodes.config``.
 """
 
 from __future__ import annotations
 
 import json
+import sys
+import time
 from collections import deque
 from pathlib import Path
 
+from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.bag import BagWriter
+from sma_nodes.core import Gains, RunConfig
+from sma_nodes.errors import ParameterError, SmaError
+from sma_nodes.nodes import config as node_config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
 MESSAGE_TYPES = {topics.CLOCK: Clock, **dict.fromkeys(topics.SIGNALS, Float64)}
@@ -31,7 +44,13 @@ class RecorderNode(RigNode):
         super().__init__("recorder", **kwargs)
         self.declare("path", path or "", "bag folder to write (must not exist or be empty)")
         self.declare("run_config", json.dumps(run_config) if run_config else "",
-                     "the run's configuration as JSON (stored in the bag; needed by evaluate)")
+                     "the run's configuration as JSON (RunConfig.describe(), stored in the bag "
+                     "as its run record); quote it: -p \"run_config:='{...}'\"; empty: "
+                     "learned from the rig's nodes")
+        self.declare("run_config_file", "", "a JSON file with the run's configuration (instead "
+                     "of run_config)")
+        self.declare("learn_timeout", 10.0, "seconds to wait for the rig's parameter services "
+                     "when learning the run record", 0.1, 3600.0)
         self.declare("stamp", "step", "step: log each message at the sim time of its step "
                      "(lockstep); receipt: at its time of arrival", choices=("step", "receipt"))
         if not self.param("path"):
@@ -42,20 +61,117 @@ class RecorderNode(RigNode):
         self.values = {key: [] for key in topics.RECORDED}
         self.clock_times: list[int] = []
         self.counts = dict.fromkeys(topics.RECORDED, 0)
+        self.record = self.given_record()
+        self.learning: dict | None = None
         self.open(self.param("path"))
         for key, kind in MESSAGE_TYPES.items():
             self.create_subscription(kind, key, lambda raw, key=key: self.on_message(key, raw),
                                      DATA_QOS, raw=True)
         self.create_service(Trigger, "~/stop", self.on_stop)
 
+    def given_record(self) -> dict | None:
+        """The run record from ``run_config`` or ``run_config_file`` (validated), if given."""
+        text, file = self.param("run_config"), self.param("run_config_file")
+        name = "run_config"
+        if file:
+            name = "run_config_file"
+            try:
+                text = Path(file).read_text(encoding="utf-8")
+            except OSError as error:
+                raise ParameterError(name, file, f"cannot be read ({error.strerror})") from None
+        if not text:
+            return None
+        try:
+            record = json.loads(text)
+        except ValueError as error:
+            raise ParameterError(name, file or text[:60], f"is not JSON ({error})") from None
+        if not isinstance(record, dict) or not isinstance(record.get("reference"), dict):
+            raise ParameterError(name, file or text[:60], "must be a JSON object with a "
+                                 "'reference' (RunConfig.describe())")
+        return record
+
     def open(self, path: str) -> None:
-        config = self.param("run_config")
         namespace = self.get_namespace()
         clock_topic = self.resolve_topic_name(topics.CLOCK)
-        self.writer = BagWriter(Path(path), namespace=namespace, clock_topic=clock_topic,
-                                extra={"config": config} if config else None)
+        self.writer = BagWriter(Path(path), config=self.record, namespace=namespace,
+                                clock_topic=clock_topic)
+
+    # -- learning the run record from the graph
+
+    def learn(self) -> None:
+        """Ask the rig's nodes for their parameters (asynchronously; ``on_tick`` goes on)."""
+        self.learning = {"clients": {name: AsyncParameterClient(self, name)
+                                     for name in ("plant", "reference", "controller")},
+                         "values": {}, "pending": set(), "since": self.steady_now()}
+        self.on_tick()
+
+    @staticmethod
+    def steady_now() -> float:
+        return time.monotonic()
+
+    def on_tick(self) -> None:
+        state = self.learning
+        if state is None or self.writer is None or self.writer.closed or self.writer.has_record:
+            return
+        for name, client in state["clients"].items():
+            if name in state["values"] or name in state["pending"]:
+                continue
+            if client.services_are_ready():
+                state["pending"].add(name)
+                future = client.list_parameters()
+                future.add_done_callback(lambda f, name=name: self.on_listed(name, f))
+        waited = self.steady_now() - state["since"]
+        needed = {"plant", "reference"}
+        done = needed <= set(state["values"])
+        if done and ("controller" in state["values"] or waited > self.param("learn_timeout")):
+            self.store_learned()
+        elif waited > self.param("learn_timeout") and not state.get("warned"):
+            state["warned"] = True
+            self.get_logger().warning(
+                f"no run record: the {sorted(needed - set(state['values']))} node(s) under "
+                f"{self.get_namespace()} did not answer within {self.param('learn_timeout')} s "
+                "(give run_config to score the bag with its record)")
+
+    def on_listed(self, name: str, future) -> None:
+        names = list(future.result().result.names)
+        fetch = self.learning["clients"][name].get_parameters(names)
+        fetch.add_done_callback(lambda f: self.on_values(name, names, f))
+
+    def on_values(self, name: str, names: list[str], future) -> None:
+        values = [parameter_value_to_python(v) for v in future.result().values]
+        self.learning["values"][name] = dict(zip(names, values, strict=True))
+        self.learning["pending"].discard(name)
+        self.on_tick()
+
+    def store_learned(self) -> None:
+        learned = self.learning["values"]
+        values = {**learned.get("controller", {}), **learned["reference"], **learned["plant"]}
+        try:
+            gains = node_config.gains_from(values)
+        except (KeyError, SmaError, ValueError):
+            gains = None  # no controller answered (or a foreign one): a record without gains
+        try:
+            config = RunConfig(reference=node_config.reference_from(values),
+                               gains=gains or Gains(0.0, 0.0, 0.0),
+                               scheme=node_config.scheme_from(values),
+                               wire=node_config.wire_from(values),
+                               limits=node_config.limits_from(values)).describe()
+        except (KeyError, SmaError, ValueError) as error:
+            self.get_logger().error(f"no run record: the rig's parameters do not make a run "
+                                    f"({error})")
+            self.learning = None
+            return
+        if gains is None:
+            config.pop("gains", None)
+        sources = ", ".join(f"{self.get_namespace().rstrip('/')}/{n}" for n in sorted(learned))
+        self.writer.add_run_record(config, {"source": f"learned from {sources}"})
+        self.record = config
+        self.learning = None
+        self.get_logger().info(f"run record learned from {sources}")
 
     def on_message(self, key: str, raw: bytes) -> None:
+        if self.record is None and self.learning is None and not self.keep:
+            self.learn()
         self.counts[key] += 1
         if self.param("stamp") == "receipt":
             self.write(key, self.get_clock().now().nanoseconds, raw)
@@ -88,6 +204,10 @@ class RecorderNode(RigNode):
             self.get_logger().info(f"bag written: {self.writer.folder} "
                                    f"({sum(self.writer.counts.values())} messages)")
 
+    def publish_status(self, **extra) -> None:
+        super().publish_status(messages=self.counts, run_record=self.record is not None,
+                               **extra)
+
     def on_stop(self, _request, response):
         self.close()
         response.success, response.message = True, f"bag closed: {self.writer.folder}"
@@ -99,7 +219,14 @@ class RecorderNode(RigNode):
 
 
 def main(args=None) -> int:
-    return run(RecorderNode, args)
+    argv = list(sys.argv if args is None else args)
+    for text in argv:
+        if text.startswith("run_config:=") and text[len("run_config:="):].lstrip()[:1] in "{[":
+            # rcl parses the value as YAML (a map) and refuses it before any node exists
+            print("recorder: error: run_config must be a JSON string: quote it as "
+                  "-p \"run_config:='{...}'\", or give run_config_file:=FILE", file=sys.stderr)
+            return 2
+    return run(RecorderNode, argv)
 
 
 if __name__ == "__main__":

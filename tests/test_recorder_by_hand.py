@@ -1,0 +1,104 @@
+"""A rig started by hand - plant, controller, reference and recorder each `ros2 run` with
+`--ros-args -r __ns:=/rig1`, the recorder told nothing but its path - records a bag that
+`sma-rig evaluate` scores equal to the in-process run; the recorder learned the run record
+from the nodes' parameter services."""
+
+import json
+import signal
+import sys
+import time
+
+import pytest
+from commands import one_line_error, run, sma_rig
+from ros_harness import spin_until
+
+from sma_nodes.bag import read_bag
+from sma_nodes.core import Gains, RunConfig, SquareWave, Wire, simulate
+
+NAMESPACE = "/rig1"
+
+
+def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, start_node,
+                                                                         tmp_path):
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from sma_nodes.nodes.base import STATUS_QOS
+
+    context, executor = ros
+    options = ["--frequency", "0.5", "--cycles", "1", "--latent-heat", "0.05",
+               "--kp", "2.5", "--ki", "0.3", "--kd", "0.9"]
+    config = RunConfig(SquareWave(0.5, 1), Gains(2.5, 0.3, 0.9), wire=Wire(latent_heat=0.05))
+    params = tmp_path / "rig.yaml"
+    sma_rig("params", *options, "--out", str(params))
+    for name in ("plant", "controller", "reference"):
+        start_node(name, namespace=NAMESPACE, params_file=params)
+    bag = tmp_path / "run1"
+    recorder = start_node("recorder", {"path": str(bag)}, namespace=NAMESPACE)
+
+    node = rclpy_node(context)
+    status: dict[str, dict] = {}
+    for name in ("plant", "recorder"):
+        node.create_subscription(String, f"{NAMESPACE}/{name}/status",
+                                 lambda m, name=name: status.__setitem__(name, json.loads(m.data)),
+                                 STATUS_QOS)
+    executor.add_node(node)
+
+    def ready() -> bool:
+        plant, rec = status.get("plant"), status.get("recorder")
+        if not plant or not rec:
+            return False
+        subscribers = {t.split("/")[-1]: n for t, n in plant["publishers"].items()}
+        return (all(n >= 1 for n in rec["subscriptions"].values())
+                and subscribers.get("clock", 0) >= 3 and subscribers.get("contraction", 0) >= 2
+                and all(n >= 1 for n in plant["subscriptions"].values()))
+
+    spin_until(executor, ready, 120, "the hand-started rig to connect")
+    start = node.create_client(Trigger, f"{NAMESPACE}/plant/start")
+    spin_until(executor, start.service_is_ready, 60, "the plant's start service")
+    future = start.call_async(Trigger.Request())
+    spin_until(executor, future.done, 60, "the plant to start")
+    assert future.result().success
+    samples = simulate(config).steps + 1
+    spin_until(executor, lambda: status.get("plant", {}).get("state") == "done", 300,
+               "the run to finish")
+    spin_until(executor, lambda: status["recorder"]["messages"]["current"] == samples
+               and status["recorder"]["messages"]["contraction"] == samples
+               and status["recorder"]["run_record"], 120, "the recorder to record everything")
+    assert recorder.stop(signal.SIGINT, 30) == 0, recorder.text()
+
+    scored = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
+    local = simulate(config).costs
+    for key, value in local.as_dict().items():
+        assert scored[key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
+    assert scored["samples"] == samples and scored["inferred"]["stamping"] == "grid"
+    assert scored["inferred"]["reference_source"] == "run record"
+    assert scored["inferred"]["topics"]["contraction"] == f"{NAMESPACE}/contraction"
+    assert scored["run_record"] == json.loads(json.dumps(config.describe()))
+    node.destroy_node()
+
+
+def rclpy_node(context):
+    from rclpy.node import Node
+
+    return Node("hand_test_client", context=context)
+
+
+def test_recorder_run_config_on_the_command_line(start_node, tmp_path):
+    """A quoted JSON run_config is stored; an unquoted one (which rcl would parse as a YAML map
+    and refuse with a traceback) gives one line naming the fix; so does JSON that is no run."""
+    config = RunConfig(SquareWave(0.25, 2), Gains(1.0, 0.1, 0.2))
+    text = json.dumps(config.describe())
+    command = [sys.executable, "-m", "sma_nodes.nodes.recorder", "--ros-args", "-p",
+               f"path:={tmp_path / 'x'}"]
+    one_line_error(run([*command, "-p", f"run_config:={text}"], ok=False), "quote it")
+    one_line_error(run([*command, "-p", "run_config:='{\"gains\": 1}'"], ok=False),
+                   "run_config")
+    assert not (tmp_path / "x").exists()
+    recorder = start_node("recorder", {"path": str(tmp_path / "quoted"),
+                                       "run_config": f"'{text}'"})
+    deadline = time.monotonic() + 60
+    while not list((tmp_path / "quoted").glob("*.mcap")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert recorder.stop(signal.SIGINT, 30) == 0, recorder.text()
+    assert read_bag(tmp_path / "quoted").run_record() == json.loads(text)
