@@ -741,12 +741,14 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> dict:
                 except Exception:  # the torn end: mcap raises its own error types
                     break
                 if isinstance(record, Schema):
-                    schemas[record.id] = (writer.register_schema(record.name, record.encoding,
-                                                                 record.data), record.name)
+                    schemas[record.id] = (writer.register_schema(
+                        name=record.name, encoding=record.encoding, data=record.data),
+                        record.name)
                 elif isinstance(record, ChannelRecord) and record.id not in channels:
                     schema_id, kind = schemas.get(record.schema_id, (0, ""))
                     channels[record.id] = writer.register_channel(
-                        record.topic, record.message_encoding, record.metadata, schema_id)
+                        topic=record.topic, message_encoding=record.message_encoding,
+                        schema_id=schema_id, metadata=record.metadata)
                     topic_of[record.id] = record.topic
                     kinds[record.topic] = kind
                     hashes[record.topic] = record.metadata.get(
@@ -754,8 +756,10 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> dict:
                     qos[record.topic] = _qos_list(record.metadata.get("offered_qos_profiles"))
                     counts.setdefault(record.topic, 0)
                 elif isinstance(record, Message) and record.channel_id in channels:
-                    writer.add_message(channels[record.channel_id], record.log_time,
-                                       record.data, record.publish_time, record.sequence)
+                    writer.add_message(channel_id=channels[record.channel_id],
+                                       log_time=record.log_time, data=record.data,
+                                       publish_time=record.publish_time,
+                                       sequence=record.sequence)
                     counts[topic_of[record.channel_id]] += 1
                     first = record.log_time if first is None else min(first, record.log_time)
                     last = max(last, record.log_time)
