@@ -156,8 +156,12 @@ def test_damaged_bags_give_one_line_errors(tmp_path, damage, fragment):
         path.write_bytes(data[: len(data) // 2])
     elif damage == "garbage":
         path.write_bytes(b"this is not a bag" * 100)
-    elif damage == "flip":
-        middle = len(data) // 3
+    elif damage == "flip":  # zero 64 bytes inside a chunk's messages (not an unread index)
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as handle:
+            chunk = make_reader(handle).get_summary().chunk_indexes[1]
+        middle = chunk.chunk_start_offset + chunk.chunk_length // 2
         data[middle:middle + 64] = bytes(64)
         path.write_bytes(data)
     else:

@@ -334,3 +334,28 @@ def test_a_finished_bag_and_a_foreign_one_both_evaluate_through_the_library(tmp_
     evaluation = evaluate_bag(bag)
     assert evaluation.config is None and evaluation.inferred["stamping"] == "grid"
     assert evaluation.costs.j1 == pytest.approx(run.costs.j1, rel=1e-9)
+
+
+def test_the_sample_bag_and_the_foxglove_layout_are_current():
+    """bags/sample_run is in today's format (QoS lists, no YAML aliases, RIHS01 hashes, the
+    rosbag2 record); the installed layout file is the one `sma-rig bag layout` writes."""
+    from pathlib import Path
+
+    from sma_nodes.foxglove import layout
+
+    repo = Path(__file__).resolve().parents[1]
+    text = (repo / "bags" / "sample_run" / "metadata.yaml").read_text()
+    assert "&id" not in text
+    info = yaml.safe_load(text)["rosbag2_bagfile_information"]
+    for topic in info["topics_with_message_count"]:
+        meta = topic["topic_metadata"]
+        assert meta["offered_qos_profiles"][0]["deadline"] == {"sec": 9223372036,
+                                                               "nsec": 854775807}
+        assert meta["type_description_hash"] == TYPESTORE.hash_rihs01(meta["type"])
+    assert "rosbag2" in read_bag(repo / "bags" / "sample_run").metadata
+    installed = repo / "src" / "sma_nodes" / "share" / "foxglove" / "sma_rig.json"
+    assert installed.read_text() == layout("")
+    document = json.loads(layout("/rig1"))
+    paths = {p["value"] for panel in document["configById"].values() for p in panel["paths"]}
+    assert paths == {f"/rig1/{name}.data" for name in SIGNALS}
+    assert document["configById"]["Plot!map"]["xAxisPath"]["value"] == "/rig1/temperature.data"

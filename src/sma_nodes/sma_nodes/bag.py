@@ -230,14 +230,25 @@ def bag_metadata(files: list[tuple[str, int, int, int]],
     }
 
 
+class _PlainDumper(yaml.SafeDumper):
+    """YAML without anchors and aliases (every topic spells its QoS out, as rosbag2 does)."""
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
+def _yaml(data: dict) -> str:
+    return yaml.dump(data, Dumper=_PlainDumper, sort_keys=False)
+
+
 def rosbag2_record(info: dict) -> dict[str, str]:
     """The MCAP metadata record ``rosbag2`` of Jazzy's MCAP storage plugin."""
-    return {"serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": "jazzy"}
+    return {"serialized_metadata": _yaml(info), "ROS_DISTRO": "jazzy"}
 
 
 def write_metadata_yaml(folder: Path, info: dict) -> None:
     """``metadata.yaml`` (created, never overwritten)."""
-    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
+    text = _yaml({"rosbag2_bagfile_information": info})
     try:
         with open(folder / "metadata.yaml", "x", encoding="utf-8") as handle:
             handle.write(text)
