@@ -230,6 +230,9 @@ def bag_metadata(files: list[tuple[str, int, int, int]],
     }
 
 
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's: 20x faster
+
+
 class _PlainDumper(yaml.SafeDumper):
     """YAML without anchors and aliases (every topic spells its QoS out, as rosbag2 does)."""
 
@@ -327,8 +330,6 @@ class Bag:
         ``namespace`` if given, else the one topic whose last name component is ``key``."""
         if topic or namespace is not None:
             name = "/" + topic.strip("/") if topic else topics.resolve(namespace, key.strip("/"))
-            if key == topics.CLOCK and not topic and namespace:
-                name = topics.resolve(namespace, "clock")
             channel = self.channels.get(name)
             if channel is None or not channel.count():
                 present = sorted(t for t, c in self.channels.items() if c.count())
@@ -560,7 +561,8 @@ def _load_metadata(folder: Path) -> dict | None:
     if not path.is_file():
         return None
     try:
-        info = yaml.safe_load(path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        info = yaml.load(path.read_text(encoding="utf-8"),
+                         Loader=_SAFE_LOADER)["rosbag2_bagfile_information"]
         if not isinstance(info, dict):
             raise TypeError("not a mapping")
     except (yaml.YAMLError, TypeError, KeyError, UnicodeDecodeError) as error:
@@ -600,18 +602,19 @@ def _recover_hint(folder: Path) -> str:
     return f"run `sma-rig bag recover {folder}` to rebuild it from its complete chunks"
 
 
-def read_bag(path: str | Path, allow_truncated: bool = False) -> Bag:
+def read_bag(path: str | Path, allow_truncated: bool = False, via_rosbags: bool = False) -> Bag:
     """Read a bag (folder or file): MCAP with the fast bulk decoder (every file of a split
     bag), other storage (SQLite3, compressed files or messages) through ``rosbags``.
 
     A file cut short (a killed recorder) raises BagError naming ``sma-rig bag recover`` unless
-    ``allow_truncated``: then every complete record before the cut is returned."""
+    ``allow_truncated``: then every complete record before the cut is returned.
+    ``via_rosbags`` reads MCAP through rosbags too (the benchmark's yardstick)."""
     folder, files, info = bag_files(path)
     storage = (info or {}).get("storage_identifier") or (
         "sqlite3" if files[0].suffix == ".db3" else "mcap")
     compressed = (info or {}).get("compression_mode") in ("file", "message", "FILE", "MESSAGE")
     label = Path(path) if Path(path).is_file() else folder
-    if storage != "mcap" or compressed or any(f.suffix != ".mcap" for f in files):
+    if via_rosbags or storage != "mcap" or compressed or any(f.suffix != ".mcap" for f in files):
         return _read_rosbags(label, folder, files, storage)
     channels: dict[str, Channel] = {}
     metadata: dict[str, dict[str, str]] = {}
@@ -939,6 +942,6 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
     if not grid:
         inferred["scored_on"] = (f"{target.topic} receipt stamps, re-timed onto the "
                                  "reference's switch times")
-        inferred["stamp_scatter_ns"] = float(tolerance)
+        inferred["switch_time_tolerance_ns"] = float(tolerance)
     return Evaluation(costs, len(t_ns), float(t_ns[-1]) * 1e-9, record, reference.describe(),
                       inferred)

@@ -108,8 +108,11 @@ def _bag_figures(log) -> dict:
         write_s = time.perf_counter() - began
         count = sum(writer.counts.values())
         read_s = best_time(lambda: read_bag(path), 5)
-    log(f"mcap: {count / write_s:.0f} msgs/s written, {count / read_s:.0f} msgs/s read")
-    return {"mcap_write_msgs_per_s": count / write_s, "mcap_read_msgs_per_s": count / read_s}
+        rosbags_s = best_time(lambda: read_bag(path, via_rosbags=True), 1)
+    log(f"mcap: {count / write_s:.0f} msgs/s written, {count / read_s:.0f} msgs/s read "
+        f"({rosbags_s / read_s:.0f}x rosbags' {count / rosbags_s:.0f} msgs/s)")
+    return {"mcap_write_msgs_per_s": count / write_s, "mcap_read_msgs_per_s": count / read_s,
+            "mcap_read_rosbags_msgs_per_s": count / rosbags_s}
 
 
 def _graph_figures(log) -> dict:
