@@ -38,6 +38,7 @@ def test_installed_layout_for_ros2_run(install):
     marker = prefix / "share" / "ament_index" / "resource_index" / "packages" / "sma_nodes"
     assert marker.is_file()
     assert (prefix / "share" / "sma_nodes" / "package.xml").is_file()
+    assert (prefix / "share" / "sma_nodes" / "foxglove" / "sma_rig.json").is_file()
     assert (install / "setup.bash").is_file()
 
 

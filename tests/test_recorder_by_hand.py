@@ -8,6 +8,7 @@ import signal
 import sys
 import time
 
+import numpy as np
 import pytest
 from commands import one_line_error, run, sma_rig
 from ros_harness import spin_until
@@ -18,24 +19,20 @@ from sma_nodes.core import Gains, RunConfig, SquareWave, Wire, simulate
 NAMESPACE = "/rig1"
 
 
-def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, start_node,
-                                                                         tmp_path):
+def start_hand_rig(ros, start_node, tmp_path, options, bag):
+    """plant, controller, reference (from `sma-rig params`) and a recorder told only its path,
+    all under /rig1; returns the recorder, a status dict kept up to date, and start()."""
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
     from sma_nodes.nodes.base import STATUS_QOS
 
     context, executor = ros
-    options = ["--frequency", "0.5", "--cycles", "1", "--latent-heat", "0.05",
-               "--kp", "2.5", "--ki", "0.3", "--kd", "0.9"]
-    config = RunConfig(SquareWave(0.5, 1), Gains(2.5, 0.3, 0.9), wire=Wire(latent_heat=0.05))
     params = tmp_path / "rig.yaml"
     sma_rig("params", *options, "--out", str(params))
     for name in ("plant", "controller", "reference"):
         start_node(name, namespace=NAMESPACE, params_file=params)
-    bag = tmp_path / "run1"
     recorder = start_node("recorder", {"path": str(bag)}, namespace=NAMESPACE)
-
     node = rclpy_node(context)
     status: dict[str, dict] = {}
     for name in ("plant", "recorder"):
@@ -53,12 +50,26 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
                 and subscribers.get("clock", 0) >= 3 and subscribers.get("contraction", 0) >= 2
                 and all(n >= 1 for n in plant["subscriptions"].values()))
 
-    spin_until(executor, ready, 120, "the hand-started rig to connect")
-    start = node.create_client(Trigger, f"{NAMESPACE}/plant/start")
-    spin_until(executor, start.service_is_ready, 60, "the plant's start service")
-    future = start.call_async(Trigger.Request())
-    spin_until(executor, future.done, 60, "the plant to start")
-    assert future.result().success
+    def start() -> None:
+        spin_until(executor, ready, 120, "the hand-started rig to connect")
+        client = node.create_client(Trigger, f"{NAMESPACE}/plant/start")
+        spin_until(executor, client.service_is_ready, 60, "the plant's start service")
+        future = client.call_async(Trigger.Request())
+        spin_until(executor, future.done, 60, "the plant to start")
+        assert future.result().success
+
+    return recorder, status, start
+
+
+def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, start_node,
+                                                                         tmp_path):
+    _context, executor = ros
+    options = ["--frequency", "0.5", "--cycles", "1", "--latent-heat", "0.05",
+               "--kp", "2.5", "--ki", "0.3", "--kd", "0.9"]
+    config = RunConfig(SquareWave(0.5, 1), Gains(2.5, 0.3, 0.9), wire=Wire(latent_heat=0.05))
+    bag = tmp_path / "run1"
+    recorder, status, start = start_hand_rig(ros, start_node, tmp_path, options, bag)
+    start()
     samples = simulate(config).steps + 1
     spin_until(executor, lambda: status.get("plant", {}).get("state") == "done", 300,
                "the run to finish")
@@ -75,7 +86,33 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
     assert scored["inferred"]["reference_source"] == "run record"
     assert scored["inferred"]["topics"]["contraction"] == f"{NAMESPACE}/contraction"
     assert scored["run_record"] == json.loads(json.dumps(config.describe()))
-    node.destroy_node()
+
+
+def test_a_recorder_killed_mid_run_leaves_a_bag_that_recover_rebuilds(ros, start_node,
+                                                                      tmp_path):
+    """SIGKILL (no chance to finish): `evaluate` names `bag recover`, which rebuilds a complete
+    bag holding all but at most the chunk that was being filled (64 KiB, ~1,525 messages)."""
+    _context, executor = ros
+    bag = tmp_path / "killed"
+    options = ["--frequency", "0.25", "--cycles", "4"]
+    recorder, status, start = start_hand_rig(ros, start_node, tmp_path, options, bag)
+    start()
+    seen = [0]
+
+    def recorded_enough() -> bool:
+        seen[0] = sum(status["recorder"]["messages"].values())
+        return seen[0] >= 12_000
+
+    spin_until(executor, recorded_enough, 300, "the recorder to record 12,000 messages")
+    recorder.stop(signal.SIGKILL, 30)
+    one_line_error(sma_rig("evaluate", str(bag), ok=False), "sma-rig bag recover")
+    report = json.loads(sma_rig("bag", "recover", str(bag), "--json").stdout)
+    assert report["messages"] >= seen[0] - (64 * 1024 // 43 + 1) - 10, (report, seen)
+    recovered = read_bag(report["bag"])
+    assert not recovered.truncated and "sma_nodes.run" in recovered.metadata
+    for key in ("/clock", "reference", "current", "contraction", "temperature"):
+        times = recovered.topic(key).times()
+        assert len(times) and (np.diff(times) > 0).all()
 
 
 def rclpy_node(context):
