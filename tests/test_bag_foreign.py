@@ -195,6 +195,27 @@ def test_grid_stamped_foreign_bags_score_as_the_in_process_run(tmp_path, run, st
     assert result["reference"] == CONFIG.reference.describe()
 
 
+def test_a_fixed_step_rig_whose_grid_misses_the_switch_times(tmp_path):
+    """A rig sampling at a uniform 1 kHz (0.3 Hz: the switch times, k x 1.6667 s, fall between
+    samples): the wave is still recovered, the switch samples are re-timed and it says so;
+    the costs are within 0.1 % of the in-process run's (y interpolated onto the 1 ms grid)."""
+    from sma_nodes.core import Scheme
+    from sma_nodes.core.simulate import Trajectory
+
+    config = RunConfig(SquareWave(0.3, 2), CONFIG.gains, scheme=Scheme("fd", dt=0.001))
+    local = simulate(config, keep_trajectory=True)
+    fine = local.trajectory
+    grid = np.append(np.arange(0, fine.t_ns[-1], 1_000_000), fine.t_ns[-1])
+    sampled = Trajectory(grid, config.reference.values(grid),
+                         *(np.interp(grid, fine.t_ns, getattr(fine, name))
+                           for name in ("contraction", "temperature", "current")))
+    result = json.loads(sma_rig("evaluate", str(write_rosbags(tmp_path / "khz", sampled)),
+                                "--json").stdout)
+    assert_costs(result, local.costs, 1e-3)
+    assert result["inferred"]["switch_samples"] == "re-timed onto the switch times"
+    assert result["reference"] == config.reference.describe()
+
+
 def test_split_bag_reads_every_file(tmp_path, run):
     """A bag of two files (relative_file_paths), each written by rosbags."""
     half = len(run.trajectory) // 2

@@ -23,7 +23,7 @@ import yaml
 
 from sma_nodes import __version__, topics
 from sma_nodes.core import Costs, RunConfig, SquareWave, Step, compute_costs, reference_from_dict
-from sma_nodes.errors import BagError
+from sma_nodes.errors import BagError, SmaError
 from sma_nodes.topics import CDR_LE
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -822,39 +822,66 @@ def _switch_samples(r: np.ndarray) -> tuple[np.ndarray, float]:
     levels = np.unique(r)
     high = levels[levels != 0.0]
     if len(high) != 1 or r[0] != 0.0:
-        raise BagError("the recorded reference is not a square wave or step from 0 to one "
-                       f"amplitude (it takes {len(levels)} value(s), r[0] = {r[0]!r})")
+        raise BagError("not a square wave or step from 0 to one amplitude (it takes "
+                       f"{len(levels)} value(s), r[0] = {r[0]!r})")
     changes = np.flatnonzero(np.diff(r) != 0.0)
     if changes[0] != 0:
-        raise BagError("the recorded reference does not rise right after its first sample "
-                       "(t = 0): is the start of the run missing?")
+        raise BagError("it does not rise right after its first sample (t = 0): is the start "
+                       "of the run missing?")
     return np.concatenate([changes, [len(r) - 1]]), float(high[0])
 
 
-def _fit_wave(t_rel: np.ndarray, switches: np.ndarray, q: float, exact: bool) -> tuple:
-    """The square wave (or step) whose switch times are those of ``switches`` in ``t_rel``;
-    frequency given with the fewest digits that reproduce them (exactly on a grid, within the
-    stamps' scatter otherwise). Returns (reference, tolerance in ns)."""
+def _shortest(estimate: float, fits) -> float | None:
+    """``estimate`` with the fewest significant digits for which ``fits(value)`` holds."""
+    for digits in range(1, 18):
+        value = float(f"{estimate:.{digits}g}")
+        if fits(value):
+            return value
+    return None
+
+
+def _fit_wave(t_rel: np.ndarray, switches: np.ndarray, q: float,
+              tolerance: float | None) -> tuple:
+    """The square wave (or step) whose switch times are those of the ``switches`` samples,
+    its frequency (duration) given with the fewest digits that reproduce them to within
+    ``tolerance`` ns (None: the scatter of the switch stamps about a straight line).
+    Returns (reference, tolerance used)."""
     times = t_rel[switches].astype(float)
-    rising = len(switches) - 1  # changes of level
-    if rising == 1:  # a step: one rise, no fall; it lasts until the last sample
-        return Step(duration=float(t_rel[-1]) * 1e-9, amplitude=q), 0.0
-    if rising % 2:
-        raise BagError(f"the recorded reference has {rising} level changes: not a whole "
-                       "number of square-wave cycles (is the bag complete?)")
-    cycles = rising // 2
+    changes = len(switches) - 1
+    if changes == 1:  # a step: one rise, no fall; it lasts until the last sample
+        if tolerance is None:
+            tolerance = 0.5 * float(np.median(np.diff(t_rel)))
+        duration = _shortest(times[-1] * 1e-9,
+                             lambda d: abs(round(d * 1e9) - times[-1]) <= tolerance)
+        return Step(duration=duration or times[-1] * 1e-9, amplitude=q), tolerance
+    if changes % 2:
+        raise BagError(f"{changes} level changes: not a whole number of square-wave cycles "
+                       "(is the bag complete?)")
     index = np.arange(len(times))
     slope, intercept = np.polyfit(index, times, 1)
-    scatter = np.abs(times - (intercept + slope * index)).max()
-    tolerance = 0.0 if exact else 2.0 * scatter + 1000.0
-    estimate = 0.5e9 / slope
-    for digits in range(1, 18):
-        frequency = float(f"{estimate:.{digits}g}")
-        wave = SquareWave(frequency=frequency, cycles=cycles, amplitude=q)
-        if np.abs(wave.switch_times_ns() - times).max() <= tolerance:
-            return wave, tolerance
-    raise BagError("the recorded reference's switch times are not those of a square wave "
-                   f"(nearest: {estimate:.6g} Hz)")
+    if tolerance is None:
+        tolerance = 2.0 * float(np.abs(times - (intercept + slope * index)).max()) + 1000.0
+    cycles = changes // 2
+    frequency = _shortest(0.5e9 / slope, lambda f: np.abs(SquareWave(
+        frequency=f, cycles=cycles, amplitude=q).switch_times_ns() - times).max() <= tolerance)
+    if frequency is None:
+        raise BagError(f"its switch times are not those of a square wave (nearest: "
+                       f"{0.5e9 / slope:.6g} Hz, {cycles} cycles)")
+    return SquareWave(frequency=frequency, cycles=cycles, amplitude=q), tolerance
+
+
+def _recover_wave(t_rel: np.ndarray, r: np.ndarray, grid: bool) -> tuple:
+    """(switch samples, recovered reference, tolerance, whether the switch samples sit exactly
+    on the switch times). On a grid they do when the rig's scheme lands on every switch time,
+    as ours do; a fixed-step rig's grid may miss them by up to a step."""
+    switches, q = _switch_samples(r)
+    if not grid:
+        return (switches, *_fit_wave(t_rel, switches, q, None), False)
+    try:
+        return (switches, *_fit_wave(t_rel, switches, q, 0.0), True)
+    except BagError:
+        step = float(np.median(np.diff(t_rel)))  # a fixed-step grid: within a step before
+        return (switches, *_fit_wave(t_rel, switches, q, step), False)
 
 
 def evaluate_bag(path: str | Path, namespace: str | None = None,
@@ -886,12 +913,19 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
     t_rel = t_ref - t_ref[0]
     if (np.diff(t_rel) <= 0).any():
         raise BagError(f"{bag.path}: {target.topic} log times are not increasing")
-    switches, q = _switch_samples(r)
-    recovered, tolerance = _fit_wave(t_rel, switches, q, exact=grid)
+    try:
+        switches, recovered, tolerance, exact = _recover_wave(t_rel, r, grid)
+    except BagError as error:
+        raise BagError(f"{bag.path}: the recorded {target.topic}: {error}") from None
+    q = recovered.amplitude
     source = "recovered from the recorded reference"
     reference = recovered
     if record is not None and "reference" in record:
-        reference, source = reference_from_dict(record["reference"]), "run record"
+        try:
+            reference, source = reference_from_dict(record["reference"]), "run record"
+        except (KeyError, TypeError, SmaError) as error:
+            raise BagError(f"{bag.path}: the run record's reference {record['reference']!r} "
+                           f"is not one ({error})") from None
     given = {k: v for k, v in (("frequency", frequency), ("cycles", cycles),
                                ("amplitude", amplitude)) if v is not None}
     if given:
@@ -911,7 +945,7 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
             np.abs(expected - t_rel[switches]).max() > tolerance or reference.amplitude != q):
         raise BagError(f"{bag.path}: the reference ({source}: {reference.describe()}) "
                        f"does not match the recorded one ({recovered.describe()})")
-    if grid:
+    if exact:
         t_ns = t_rel
     else:
         anchors = switches if isinstance(reference, SquareWave) else switches[[0, -1]]
@@ -938,10 +972,11 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
         "reference_source": source,
         "recovered_reference": recovered.describe(),
         "run_record": record is not None,
+        "switch_samples": "on the switch times" if exact else "re-timed onto the switch times",
     }
-    if not grid:
-        inferred["scored_on"] = (f"{target.topic} receipt stamps, re-timed onto the "
-                                 "reference's switch times")
+    if not exact:
+        inferred["scored_on"] = (f"{target.topic} log times from the first, re-timed "
+                                 "piecewise linearly onto the switch times")
         inferred["switch_time_tolerance_ns"] = float(tolerance)
     return Evaluation(costs, len(t_ns), float(t_ns[-1]) * 1e-9, record, reference.describe(),
                       inferred)
