@@ -190,7 +190,13 @@ class RecorderNode(RigNode):
                 written += 1
 
     def write(self, key: str, t_ns: int, raw: bytes) -> None:
-        self.writer.write(key, t_ns, raw)
+        if self.state == "failed":
+            return
+        try:
+            self.writer.write(key, t_ns, raw)
+        except OSError as error:  # disk full, file system gone: stop recording, say why
+            self.fail(error)
+            return
         if self.keep:
             self.values[key].append(t_ns if key == topics.CLOCK
                                     else float64_of(raw))
@@ -198,9 +204,19 @@ class RecorderNode(RigNode):
     def pending(self) -> int:
         return sum(len(q) for q in self.queues.values())
 
+    def fail(self, error: OSError) -> None:
+        message = (f"recording stopped: cannot write {self.writer.file_path} ({error.strerror}); "
+                   f"`sma-rig bag recover {self.writer.folder}` rebuilds what was written")
+        self.get_logger().error(message)
+        self.set_state("failed", message)
+
     def close(self) -> None:
         if self.writer is not None and not self.writer.closed:
-            self.writer.close()
+            try:
+                self.writer.close()
+            except OSError as error:
+                self.fail(error)
+                return
             self.get_logger().info(f"bag written: {self.writer.folder} "
                                    f"({sum(self.writer.counts.values())} messages)")
 
