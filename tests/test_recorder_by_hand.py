@@ -86,6 +86,19 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
     assert scored["inferred"]["reference_source"] == "run record"
     assert scored["inferred"]["topics"]["contraction"] == f"{NAMESPACE}/contraction"
     assert scored["run_record"] == json.loads(json.dumps(config.describe()))
+    # written as Jazzy's rosbag2 writes it: the hashes and QoS lists rosbags computes/reads
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as reader:
+        assert {c.topic for c in reader.connections} == {
+            "/clock", *(f"{NAMESPACE}/{n}" for n in ("reference", "current", "contraction",
+                                                     "temperature"))}
+        for connection in reader.connections:
+            assert connection.digest == store.hash_rihs01(connection.msgtype)
+            assert connection.ext.offered_qos_profiles[0].reliability.name == "RELIABLE"
+            assert connection.msgcount == samples
 
 
 def test_a_recorder_killed_mid_run_leaves_a_bag_that_recover_rebuilds(ros, start_node,

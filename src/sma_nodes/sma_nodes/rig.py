@@ -333,8 +333,7 @@ class RigClient:
             elif time.monotonic() - progress[1] > self.rig.timeout:
                 raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
                                   f"{count}: a node is stuck or gone")
-            return state == "done" and self.recorder.pending() == 0 and (
-                self.recorder.counts[topics.CURRENT] == len(self.recorder.clock_times))
+            return state == "done" and self.recorder.complete()
 
         self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
 

@@ -41,6 +41,7 @@ MESSAGE_TYPES = {topics.CLOCK: Clock, **dict.fromkeys(topics.SIGNALS, Float64)}
 class RecorderNode(RigNode):
     def __init__(self, path: str | None = None, run_config: dict | None = None,
                  keep: bool = False, **kwargs) -> None:
+        self.destroyed = False
         super().__init__("recorder", **kwargs)
         self.declare("path", path or "", "bag folder to write (must not exist or be empty)")
         self.declare("run_config", json.dumps(run_config) if run_config else "",
@@ -111,7 +112,8 @@ class RecorderNode(RigNode):
 
     def on_tick(self) -> None:
         state = self.learning
-        if state is None or self.writer is None or self.writer.closed or self.writer.has_record:
+        if (state is None or self.destroyed or self.writer is None or self.writer.closed
+                or self.writer.has_record):
             return
         for name, client in state["clients"].items():
             if name in state["values"] or name in state["pending"]:
@@ -204,6 +206,12 @@ class RecorderNode(RigNode):
     def pending(self) -> int:
         return sum(len(q) for q in self.queues.values())
 
+    def complete(self) -> bool:
+        """Lockstep: every topic has one message per /clock tick, all written (a subscription
+        may lag the others under load: the run is only recorded once all have caught up)."""
+        ticks = len(self.clock_times)
+        return self.pending() == 0 and all(self.counts[key] == ticks for key in topics.SIGNALS)
+
     def fail(self, error: OSError) -> None:
         message = (f"recording stopped: cannot write {self.writer.file_path} ({error.strerror}); "
                    f"`sma-rig bag recover {self.writer.folder}` rebuilds what was written")
@@ -221,6 +229,8 @@ class RecorderNode(RigNode):
                                    f"({sum(self.writer.counts.values())} messages)")
 
     def publish_status(self, **extra) -> None:
+        if self.destroyed:  # the events executor may still fire a removed node's timer once
+            return
         super().publish_status(messages=self.counts, run_record=self.record is not None,
                                **extra)
 
@@ -231,6 +241,7 @@ class RecorderNode(RigNode):
 
     def destroy_node(self) -> None:
         self.close()
+        self.destroyed = True
         super().destroy_node()
 
 
