@@ -30,7 +30,8 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.bag import BagWriter
-from sma_nodes.core import Gains, RunConfig
+from sma_nodes.core import RunConfig
+from sma_nodes.core import controllers as registry
 from sma_nodes.errors import ParameterError, SmaError
 from sma_nodes.nodes import config as node_config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
@@ -147,24 +148,32 @@ class RecorderNode(RigNode):
 
     def store_learned(self) -> None:
         learned = self.learning["values"]
-        values = {**learned.get("controller", {}), **learned["reference"], **learned["plant"]}
+        plant = {**learned["reference"], **learned["plant"]}
+        controller = None
+        if "controller" in learned:
+            values = learned["controller"]
+            try:
+                for module in filter(None, (m.strip() for m in
+                                            str(values.get("plugins") or "").split(","))):
+                    registry.load_plugin(module)
+                controller = node_config.controller_from(values)
+            except (ImportError, KeyError, SmaError, ValueError) as error:
+                self.get_logger().warning(f"run record without the controller ({error})")
         try:
-            gains = node_config.gains_from(values)
-        except (KeyError, SmaError, ValueError):
-            gains = None  # no controller answered (or a foreign one): a record without gains
-        try:
-            config = RunConfig(reference=node_config.reference_from(values),
-                               gains=gains or Gains(0.0, 0.0, 0.0),
-                               scheme=node_config.scheme_from(values),
-                               wire=node_config.wire_from(values),
-                               limits=node_config.limits_from(values)).describe()
+            run = RunConfig(reference=node_config.reference_from(plant),
+                            scheme=node_config.scheme_from(plant),
+                            wire=node_config.wire_from(plant),
+                            surface=node_config.surface_from(plant),
+                            limits=node_config.limits_from(plant),
+                            **({"controller": controller} if controller is not None else {}))
         except (KeyError, SmaError, ValueError) as error:
             self.get_logger().error(f"no run record: the rig's parameters do not make a run "
                                     f"({error})")
             self.learning = None
             return
-        if gains is None:
-            config.pop("gains", None)
+        config = run.describe()
+        if controller is None:  # none answered (or an unknown one): a record without it
+            config.pop("controller", None)
         sources = ", ".join(f"{self.get_namespace().rstrip('/')}/{n}" for n in sorted(learned))
         self.writer.add_run_record(config, {"source": f"learned from {sources}"})
         self.record = config
