@@ -37,13 +37,10 @@ def test_evaluate_equals_the_in_process_cost(tmp_path):
 
 
 def test_sample_bag_evaluates_to_its_recomputed_run():
-    """The committed sample bag (recorded through the ROS graph) equals a fresh in-process run
-    of the configuration stored in it."""
-    from sma_nodes.core import reference_from_dict
-
+    """The committed sample bag equals a fresh in-process run of the configuration stored in
+    it."""
     evaluation = evaluate_bag(SAMPLE)
-    stored = evaluation.config
-    config = RunConfig(reference_from_dict(stored["reference"]), Gains(**stored["gains"]))
+    config = RunConfig.from_dict(evaluation.config)
     local = simulate(config)
     for key, value in local.costs.as_dict().items():
         assert getattr(evaluation.costs, key) == pytest.approx(value, rel=1e-12)

@@ -28,7 +28,8 @@ def test_replay_into_the_controller_alone_reproduces_the_currents(ros, start_nod
     from sma_nodes.nodes.base import DATA_QOS
 
     bag = read_bag(SAMPLE)
-    gains = json.loads(bag.metadata["sma_nodes.run"]["config"])["gains"]
+    record = json.loads(bag.metadata["sma_nodes.run"]["config"])
+    gains = {k: v for k, v in record["controller"].items() if k != "name"}  # PID's kp, ki, kd
     recorded = bag.topic("current").values()
     context, executor = ros
     start_node("controller", {**gains, "use_sim_time": True})
