@@ -37,13 +37,10 @@ def test_evaluate_equals_the_in_process_cost(tmp_path):
 
 
 def test_sample_bag_evaluates_to_its_recomputed_run():
-    """The committed sample bag (recorded through the ROS graph) equals a fresh in-process run
-    of the configuration stored in it."""
-    from sma_nodes.core import reference_from_dict
-
+    """The committed sample bag equals a fresh in-process run of the configuration stored in
+    it."""
     evaluation = evaluate_bag(SAMPLE)
-    stored = evaluation.config
-    config = RunConfig(reference_from_dict(stored["reference"]), Gains(**stored["gains"]))
+    config = RunConfig.from_dict(evaluation.config)
     local = simulate(config)
     for key, value in local.costs.as_dict().items():
         assert getattr(evaluation.costs, key) == pytest.approx(value, rel=1e-12)
@@ -156,8 +153,12 @@ def test_damaged_bags_give_one_line_errors(tmp_path, damage, fragment):
         path.write_bytes(data[: len(data) // 2])
     elif damage == "garbage":
         path.write_bytes(b"this is not a bag" * 100)
-    elif damage == "flip":
-        middle = len(data) // 3
+    elif damage == "flip":  # zero 64 bytes inside a chunk's messages (not an unread index)
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as handle:
+            chunk = make_reader(handle).get_summary().chunk_indexes[1]
+        middle = chunk.chunk_start_offset + chunk.chunk_length // 2
         data[middle:middle + 64] = bytes(64)
         path.write_bytes(data)
     else:

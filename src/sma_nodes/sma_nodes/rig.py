@@ -475,11 +475,7 @@ class RigClient:
             elif time.monotonic() - progress[1] > self.rig.timeout:
                 raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
                                   f"{count}: a node is stuck or gone")
-            # every topic's last message in (the reference's may still be on its way when
-            # the plant says done) and written
-            steps = len(self.recorder.clock_times)
-            return state == "done" and self.recorder.pending() == 0 and all(
-                count == steps for count in self.recorder.counts.values())
+            return state == "done" and self.recorder.complete()
 
         self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
 
