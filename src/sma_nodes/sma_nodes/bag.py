@@ -153,12 +153,6 @@ class BagWriter:
         self.has_record = self.has_record or "config" in info
         self._file.flush()  # a writer killed before its first chunk leaves a readable file
 
-    def add_record(self, name: str, values: dict) -> None:
-        """Another metadata record ``sma_nodes.<name>`` of the run (values as JSON), e.g.
-        the period statistics of a realtime run, known only at its end."""
-        self._writer.add_metadata(f"sma_nodes.{name}",
-                                  {k: json.dumps(v) for k, v in values.items()})
-
     def write(self, key: str, t_ns: int, payload: bytes) -> None:
         """One serialized message on rig topic ``key`` with log time ``t_ns``."""
         self._writer.add_message(channel_id=self._channels[key], log_time=int(t_ns),

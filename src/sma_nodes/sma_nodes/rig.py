@@ -391,7 +391,8 @@ class RigClient:
             drained = time.monotonic() + 0.2  # the last samples on their way to the recorder
             self.spin(lambda: time.monotonic() > drained, "the recorder", self.rig.timeout)
             stats = self.status["plant"]["realtime"]
-            self.recorder.writer.add_record("realtime", stats)
+            self.recorder.writer.add_metadata(  # values as JSON
+                "sma_nodes.realtime", {k: json.dumps(v) for k, v in stats.items()})
             finished_ok = True
         finally:
             self.end_recording(finished_ok)
