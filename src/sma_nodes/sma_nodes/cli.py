@@ -897,7 +897,8 @@ def cmd_rig(args: argparse.Namespace) -> int:
 
     if args.bag:
         return cmd_simulate(args)
-    config_from_args(args)  # a bad run is refused before the folder is made
+    # a bad run is refused before the folder is made
+    external_run(args) if args.controller == "external" else config_from_args(args)
     if args.csv:
         check_new_file(args.csv, "--csv", args.force)
     args.bag = str(new_folder("bags", time.strftime("rig_%Y%m%d_%H%M%S")))
