@@ -237,9 +237,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- optimise
 
 def optimise_settings(args: argparse.Namespace, config: RunConfig):
-    from sma_nodes.optimiser import OptimiseSettings
+    from sma_nodes.optimiser import OptimiseSettings, search_space
 
-    space = config.space()
+    space = search_space(config, getattr(args, "bounds", None) or ())
     given = []
     for text in args.start or ():
         try:
@@ -255,7 +255,8 @@ def optimise_settings(args: argparse.Namespace, config: RunConfig):
         max_evaluations=args.max_evaluations, backend=getattr(args, "backend", "inproc"),
         journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
         executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0),
-        rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None)
+        rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None,
+        space=space)
 
 
 def tune_dimension(spec: str):
@@ -284,6 +285,9 @@ def cmd_tune_external(args: argparse.Namespace) -> int:
                          "--tune NAME:LOW:HIGH (repeatable)")
     if args.journal:
         raise UsageError("--journal is not available with --controller external yet")
+    if args.bounds or args.compare:
+        raise UsageError("--bounds and --compare are for registered controllers: with "
+                         "--controller external, --tune NAME:LOW:HIGH sets the bounds")
     space = SearchSpace(tuple(tune_dimension(spec) for spec in args.tune))
     if len(set(space.names)) < space.size:
         raise UsageError(f"--tune names a parameter twice: {', '.join(space.names)}")
@@ -319,6 +323,8 @@ def cmd_optimise(args: argparse.Namespace) -> int:
         raise UsageError("--tune tunes a foreign controller's parameters: add --controller "
                          "external (a registered controller's parameters are tuned without it)")
     config = config_from_args(args, with_controller=False)
+    if args.compare:
+        return compare_methods(args, config)
     report = ((lambda text: None) if args.json else
               (lambda text: print(text, file=sys.stderr, flush=True)))
     summary, best = optimise_job(config, optimise_settings(args, config), report)
@@ -326,9 +332,54 @@ def cmd_optimise(args: argparse.Namespace) -> int:
         print_json(summary)
     else:
         values = " ".join(f"{n}={v:.6g}" for n, v in best.controller.as_dict().items())
-        print(f"best {config.controller_name}: {values}; {args.cost.upper()} = "
+        print(f"best {config.controller_name} ({args.method}): {values}; {args.cost.upper()} = "
               f"{summary['cost']:.6g}, e_n = {summary['normalized']:.6g} "
               f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s)")
+    return 0
+
+
+def compare_methods(args: argparse.Namespace, config: RunConfig) -> int:
+    from sma_nodes.core.optimise import check_budget, check_method
+    from sma_nodes.optimiser import run_comparison
+    from sma_nodes.report import plot_comparison
+
+    if args.backend != "inproc" or args.journal:
+        raise UsageError("--compare runs in process: drop --backend graph and --journal")
+    if args.seeds is None or args.budget is None:
+        raise UsageError("--compare needs --seeds N and --budget RUNS")
+    methods = tuple(check_method(m.strip()) for m in args.compare.split(","))
+    check_budget(args.seeds, "seeds")
+    check_budget(args.budget, "budget")
+    plot = Path(args.plot or f"compare_{args.cost}.png")
+    if plot.exists() and not args.force:
+        raise UsageError(f"--plot {plot} exists: choose another file or add --force")
+    settings = optimise_settings(args, config)
+    if not args.json:
+        print(f"comparing {', '.join(methods)} on {args.cost.upper()} "
+              f"({config.controller_name}): {args.seeds} seeds x at most {args.budget} runs "
+              "each", file=sys.stderr, flush=True)
+    comparison = run_comparison(config, settings, methods, args.seeds, args.budget)
+    reference = config.reference
+    plot_comparison(comparison, plot, title=f"{args.cost.upper()}, " + (
+        f"{reference.frequency:g} Hz, {reference.cycles} cycles"
+        if hasattr(reference, "cycles") else "step"))
+    summary = {**comparison.summary(), "cost_function": args.cost,
+               "controller": config.controller_name, "plot": str(plot),
+               "reference": config.reference.describe()}
+    if args.json:
+        print_json(summary)
+        return 0
+    print(f"best known e_n {summary['best_known']:.6g}; runs to within "
+          f"{100 * comparison.tolerance:g} % of it, median over {args.seeds} seeds "
+          f"(budget {args.budget} runs)")
+    print(f"{'method':24s}{'runs to 1 %':>12s}{'reached':>9s}{'final e_n median':>18s}"
+          f"{'[min, max]':>22s}{'runs':>7s}{'wall s':>8s}")
+    for method, m in summary["methods"].items():
+        runs = "-" if m["runs_to_within_median"] is None else f"{m['runs_to_within_median']:.0f}"
+        spread = f"[{m['final_min']:.5g}, {m['final_max']:.5g}]"
+        print(f"{method:24s}{runs:>12s}{m['reached']:>9s}{m['final_median']:18.6g}"
+              f"{spread:>22s}{m['runs_median']:7.0f}{m['wall_time_median_s']:8.1f}")
+    print(f"plot: {plot}")
     return 0
 
 
@@ -362,7 +413,8 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     def progress(row, result) -> None:
         if not args.json:
-            print(f"  {row.cost.upper()} {row.frequency}: start done, cost {result.cost:.6g}",
+            print(f"  {row.cost.upper()} {row.frequency}: {result.phase} done, cost "
+                  f"{result.cost:.6g}",
                   file=sys.stderr, flush=True)
 
     names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
@@ -377,10 +429,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     study = run_study(starts=args.starts, seed=args.seed, cycles=args.cycles,
                       workers=args.workers, e_star=e_star, progress=progress,
                       controllers=names, wire=model.wire if model else None,
-                      surface=model.surface if model else None)
+                      surface=model.surface if model else None, method=args.method,
+                      max_evaluations=args.max_evaluations)
     report = write_report(study, Path(args.out), cycles=args.cycles)
     pid = study.rows_of("pid")
-    summary = {"report": str(report), "wall_time_s": study.wall_time_s, "runs": study.runs,
+    summary = {"report": str(report), "method": study.method,
+               "wall_time_s": study.wall_time_s, "runs": study.runs,
                "rows": len(study.rows), "controllers": list(names),
                "meets_bar": all(r.meets_bar for r in pid),
                "beats_printed": sum(r.beats_printed for r in pid),
@@ -389,7 +443,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
     else:
-        text = f"report: {report} ({study.runs} runs in {study.wall_time_s:.1f} s"
+        text = (f"report: {report} ({study.method}, {study.runs} runs in "
+                f"{study.wall_time_s:.1f} s")
         if pid:
             text += (f"; every PID row {'meets' if summary['meets_bar'] else 'does NOT meet'} "
                      f"the bar; {summary['beats_printed']}/{len(pid)} rows beat the printed e_n")
@@ -523,6 +578,8 @@ def cmd_excite(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- entry point
 
 def build_parser() -> argparse.ArgumentParser:
+    from sma_nodes.core.optimise import METHODS
+
     parser = _Parser(prog="sma-rig", description=__doc__)
     parser.add_argument("--plugin", action="append", metavar="MODULE",
                         help="import a module that registers controllers (repeatable)")
@@ -595,6 +652,17 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--journal", metavar="PATH", help="record every evaluation; an "
                      "interrupted optimisation resumes from it")
     opt.add_argument("--json", action="store_true")
+    cmp = opt.add_argument_group("comparing methods (sample efficiency)")
+    cmp.add_argument("--compare", metavar="METHODS",
+                     help="comma-separated methods to compare on this problem instead of "
+                     "optimising, e.g. nelder-mead,differential-evolution,cma,tpe")
+    cmp.add_argument("--seeds", type=int, default=None,
+                     help="--compare: seeds per method (--seed, --seed + 1, ...)")
+    cmp.add_argument("--budget", type=int, default=None,
+                     help="--compare: runs each search may spend")
+    cmp.add_argument("--plot", metavar="PNG", help="--compare: the plot of e_n against runs "
+                     "(default compare_<cost>.png; never overwritten without --force)")
+    cmp.add_argument("--force", action="store_true", help="--compare: overwrite --plot")
     opt.set_defaults(handler=cmd_optimise)
 
     st = commands.add_parser("study", help="re-optimise Tables 6.1-6.3, cross-evaluate, "
@@ -603,6 +671,11 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--force", action="store_true", help="write into an existing --out folder")
     st.add_argument("--starts", type=int, default=8)
     st.add_argument("--seed", type=int, default=1)
+    st.add_argument("--method", choices=METHODS, default="nelder-mead",
+                    help="search method of every row")
+    st.add_argument("--max-evaluations", type=int, default=None,
+                    help="nelder-mead: per start (600); a global method: its whole search "
+                    "(default: the method's budget)")
     st.add_argument("--cycles", type=int, default=5)
     st.add_argument("--workers", type=int, default=None)
     st.add_argument("--e-star", type=float, default=None,
@@ -709,7 +782,9 @@ def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
     from sma_nodes.core.costs import COSTS
-    from sma_nodes.core.optimise import MAX_EVALUATIONS, METHODS
+    from sma_nodes.core.optimise import BUDGETS, METHODS
+
+    budgets = ", ".join(f"{m} {n}" for m, n in BUDGETS.items() if m != "nelder-mead")
 
     group = parser.add_argument_group("optimiser")
     group.add_argument("--cost", choices=COSTS, default="j1")
@@ -718,9 +793,14 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
                        help="a given starting point, the controller's parameters in order "
                        "(pid: KP,KI,KD; repeatable); random ones fill up --starts")
     group.add_argument("--seed", type=int, default=1, help="seed of the random starts")
-    group.add_argument("--method", choices=METHODS, default="nelder-mead")
-    group.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
-                       help="per start (fminsearch: 200 x 3)")
+    group.add_argument("--method", choices=METHODS, default="nelder-mead",
+                       help="nelder-mead (multi-start, the thesis's) or a global search")
+    group.add_argument("--max-evaluations", type=int, default=None,
+                       help="nelder-mead: per start (fminsearch: 200 x 3 = 600); a global "
+                       f"method: its whole search (defaults {budgets})")
+    group.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH",
+                       help="search NAME only within [LOW, HIGH] (repeatable; default: the "
+                       "controller's declared bounds, see sma-rig controllers)")
     group.add_argument("--workers", type=int, default=None,
                        help="worker processes for the starts (default: one per core)")
 

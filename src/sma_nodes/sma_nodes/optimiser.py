@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from sma_nodes.core import ControllerParams, RunConfig
+from sma_nodes.core.compare import Comparison, compare
 from sma_nodes.core.optimise import (
-    MAX_EVALUATIONS,
-    METHODS,
     OptimiseResult,
+    check_budget,
+    check_method,
+    initial_points,
     optimise,
-    starting_points,
 )
 from sma_nodes.core.parallel import RunPool, check_workers
 from sma_nodes.core.simulate import RunCost
@@ -38,7 +39,7 @@ class OptimiseSettings:
     seed: int | None = 1
     given: list[Sequence[float]] = field(default_factory=list)  # start vectors
     method: str = "nelder-mead"
-    max_evaluations: int = MAX_EVALUATIONS
+    max_evaluations: int | None = None  # nelder-mead: per start; else the whole search
     backend: str = "inproc"
     journal: str | None = None
     bag_dir: str = "bags"
@@ -46,16 +47,16 @@ class OptimiseSettings:
     executor: str = "events"
     timeout: float = 10.0
     rig_namespace: str | None = None  # graph: attach to running nodes instead of starting them
+    space: SearchSpace | None = None  # None: the controller's declared space (config.space())
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ParameterError("backend", self.backend, f"must be one of {list(BACKENDS)}")
-        if self.method not in METHODS:
-            raise ParameterError("method", self.method, f"must be one of {list(METHODS)}")
-        for name in ("starts", "max_evaluations"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ParameterError(name, value, "must be a whole number >= 1")
+        check_method(self.method)
+        check_budget(self.max_evaluations)
+        if (isinstance(self.starts, bool) or not isinstance(self.starts, int)
+                or self.starts < 1):
+            raise ParameterError("starts", self.starts, "must be a whole number >= 1")
         check_workers(self.workers)
 
 
@@ -137,13 +138,16 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
     """Multi-start optimisation of ``config``'s controller on the chosen backend, with an
     optional journal. In process without a journal the starts run in parallel (progress is
     then reported per start). ``best_params(config, result.x)`` is the optimum."""
-    space = config.space()
-    starts = starting_points(space, settings.starts, settings.seed, settings.given)
+    space = settings.space or config.space()
+    starts = initial_points(space, settings.method, settings.starts, settings.seed,
+                            settings.given)
     progress = Progress(config, report, on_update=on_update)
 
     def on_start(result) -> None:
-        report(f"  start {tuple(round(float(v), 4) for v in result.start)}: {result.cost:.6g} "
-               f"after {result.evaluations} runs ({params_text(best_params(config, result.x))})")
+        what = (f"start {tuple(round(float(v), 4) for v in result.start)}"
+                if result.phase == "start" else f"{settings.method} {result.phase}")
+        report(f"  {what}: {result.cost:.6g} after {result.evaluations} runs "
+               f"({params_text(best_params(config, result.x))})")
 
     with ExitStack() as stack:
         pool = journal = None
@@ -153,7 +157,9 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
             header = {"cost": settings.cost, "controller": config.controller_name,
                       "parameters": list(space.names), "config": config.describe(),
                       "starts": [list(map(float, s)) for s in starts],
-                      "method": settings.method, "max_evaluations": settings.max_evaluations}
+                      "method": settings.method, "max_evaluations": settings.max_evaluations,
+                      "seed": settings.seed,
+                      "space": [[d.name, d.low, d.high, d.scale] for d in space.dimensions]}
             journal = JournalCost(None, settings.journal, header, on_evaluation=progress)
             stack.callback(journal.close)
         if settings.backend == "graph":
@@ -195,7 +201,8 @@ def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSp
     report, the bag folder."""
     from sma_nodes.external import ExternalCost, ExternalRig
 
-    starts = starting_points(space, settings.starts, settings.seed, settings.given)
+    starts = initial_points(space, settings.method, settings.starts, settings.seed,
+                            settings.given)
     folder = Path(settings.bag_dir) / time.strftime("optimise_%Y%m%d_%H%M%S")
     with ExternalRig(config, settings.rig_namespace, executor=settings.executor,
                      timeout=settings.timeout, spawn=spawn) as rig:
@@ -212,3 +219,35 @@ def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSp
     _cost, _parameters, costs, controller = evaluate.best
     return result, {"normalized": costs.value(settings.cost, True), "controller": controller,
                     "bags": str(folder)}
+
+
+def search_space(config: RunConfig, bounds: Sequence[str] = ()) -> SearchSpace:
+    """``config``'s search space (its controller's, ``config.space()``) narrowed by
+    ``NAME=LOW:HIGH`` specifications (``--bounds``)."""
+    space = config.space()
+    for spec in bounds:
+        name, _, rest = spec.partition("=")
+        low, _, high = rest.partition(":")
+        try:
+            low_value, high_value = float(low), float(high)
+        except ValueError:
+            raise ParameterError("bounds", spec, "takes NAME=LOW:HIGH, e.g. kp=0:50") from None
+        space = space.with_bounds(name.strip(), low_value, high_value)
+    return space
+
+
+def run_comparison(config: RunConfig, settings: OptimiseSettings, methods: Sequence[str],
+                   seeds: int, budget: int) -> Comparison:
+    """Every method on ``settings``' problem (in process), ``seeds`` seeds from
+    ``settings.seed``, at most ``budget`` runs each; the searches run in parallel over the
+    cores. Costs are reported as normalized errors e_n."""
+    space = settings.space or config.space()
+    evaluate = RunCost(config, settings.cost)
+    probe = np.array([d.starts_high for d in space.dimensions]) / 2
+    scale = RunCost(config, settings.cost, normalized=True)(probe) / evaluate(probe)
+    with RunPool(settings.workers) as pool:
+        return compare(evaluate, space, methods, seeds, budget,
+                       starts=settings.starts, given=settings.given,
+                       max_evaluations=settings.max_evaluations,
+                       first_seed=1 if settings.seed is None else settings.seed, scale=scale,
+                       pool=pool)

@@ -29,6 +29,17 @@ def _params(params, digits: int = 4) -> str:
     return ", ".join(f"{name}={value:.{digits}g}" for name, value in params.as_dict().items())
 
 
+def method_sentence(study: StudyResult) -> str:
+    """How each row was searched, as the report states it."""
+    if study.method == "nelder-mead":
+        starts = len(study.rows[0].starts) if study.rows else 0
+        return (f"Each row: {starts} Nelder-Mead starts (fminsearch's coefficients; the "
+                "thesis's gains, or another controller's defaults, plus seeded random ones).")
+    return (f"Each row: one {study.method} search over the controller's search space (log-scaled "
+            "gains with an exact zero; the thesis's gains, or another controller's defaults, "
+            "evaluated first), polished by Nelder-Mead from its best point.")
+
+
 def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
     import matplotlib
 
@@ -37,9 +48,9 @@ def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
 
     out.mkdir(parents=True, exist_ok=True)
     lines = ["# Study: the thesis's Tables 6.1-6.3 re-optimised on this model", "",
-             f"{study.runs} runs in {study.wall_time_s:.1f} s. Each row: 8 Nelder-Mead starts "
-             "(the thesis's gains plus seeded random ones); e_n of the thesis's gains is "
-             "evaluated on this model too. The bar: study e_n <= thesis gains on this model.",
+             f"{study.runs} runs in {study.wall_time_s:.1f} s. Method: {study.method}. "
+             + method_sentence(study) + " e_n of the thesis's gains is evaluated on this model "
+             "too. The bar: study e_n <= thesis gains on this model.",
              ""]
     for name in study.controllers:
         for cost in study.cross[name]:
@@ -139,7 +150,7 @@ def _comparison_section(plt, study: StudyResult, out: Path) -> list[str]:
 def study_json(study: StudyResult) -> dict:
     return {
         "wall_time_s": study.wall_time_s, "runs": study.runs, "e_star": study.e_star,
-        "controllers": list(study.controllers),
+        "controllers": list(study.controllers), "method": study.method,
         "rows": [{"controller": r.controller, "cost": r.row.cost, "frequency": r.row.frequency,
                   "thesis": {"kp": r.row.thesis_gains.kp, "ki": r.row.thesis_gains.ki,
                              "kd": r.row.thesis_gains.kd, "printed": r.row.thesis_printed_text,
@@ -252,3 +263,36 @@ def _plot_landscape(plt, landscape: dict, path: Path) -> None:
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
+
+
+def plot_comparison(comparison, path: Path, title: str = "") -> Path:
+    """Best e_n so far against runs spent, per method: the median over seeds as a line, the
+    spread (min to max over seeds) shaded, the best known optimum and its tolerance dotted."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    runs = np.arange(1, comparison.budget + 1)
+    for method in comparison.methods:
+        curves = comparison.curves(method)
+        line, = ax.plot(runs, np.median(curves, axis=0), label=f"{method} (median)")
+        ax.fill_between(runs, curves.min(axis=0), curves.max(axis=0), alpha=0.2,
+                        color=line.get_color(), linewidth=0)
+    best = comparison.best_known * comparison.scale
+    ax.axhline(best, color="k", linestyle=":", linewidth=1, label=f"best known {best:.4g}")
+    ax.axhline(best * (1 + comparison.tolerance), color="grey", linestyle=":", linewidth=1,
+               label=f"+{100 * comparison.tolerance:g} %")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("runs spent")
+    ax.set_ylabel("best e_n so far")
+    ax.set_title(f"{title}: {len(comparison.seeds)} seeds per method (shaded: min-max)")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

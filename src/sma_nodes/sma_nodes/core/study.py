@@ -8,7 +8,8 @@ Every PID row's searches start from the thesis's own gains plus seeded random po
 Nelder-Mead never ends worse than its best starting vertex, so each PID row's optimum is at
 most the thesis's gains evaluated on this model (the bar), and the report also says where it
 beats the printed value. Other controllers start from their default parameters plus seeded
-random points of their search space.
+random points of their search space. With a global ``method`` (``core.optimise.METHODS``)
+each row is one search that evaluates that first point before its own, then polishes.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from sma_nodes.core import controllers as registry
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
-from sma_nodes.core.optimise import MAX_EVALUATIONS, StartResult, nelder_mead, starting_points
+from sma_nodes.core.optimise import StartResult, check_method, initial_points, optimise
 from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave, Step
@@ -89,6 +90,7 @@ class StudyResult:
     wall_time_s: float
     runs: int
     controllers: tuple[str, ...] = ("pid",)
+    method: str = "nelder-mead"
 
     def rows_of(self, controller: str, cost: str | None = None) -> list[RowResult]:
         return [r for r in self.rows if r.controller == controller
@@ -118,19 +120,22 @@ def table_rows() -> list[Row]:
 
 @dataclass(frozen=True)
 class _Task:
-    """One start of one row (picklable, for the worker processes)."""
+    """One search of one row (picklable, for the worker processes): a Nelder-Mead start, or a
+    global method's whole search."""
 
     cycles: int
     scheme: Scheme
-    max_evaluations: int
+    method: str
+    max_evaluations: int | None
     wire: Wire
     surface: FodSurface
 
-    def __call__(self, item: tuple[Row, ControllerParams, np.ndarray]) -> StartResult:
-        row, params, start = item
+    def __call__(self, item: tuple[Row, ControllerParams, list, int]) -> list[StartResult]:
+        row, params, starts, seed = item
         cost = RunCost(row.config(self.cycles, self.scheme, params, self.wire, self.surface),
                        row.cost)
-        return nelder_mead(cost, params.space(), start, self.max_evaluations)
+        return optimise(cost, params.space(), starts, self.method, self.max_evaluations,
+                        seed).starts
 
 
 @dataclass(frozen=True)
@@ -156,12 +161,17 @@ def bandwidth(frequencies: list[float], errors: np.ndarray, e_star: float) -> fl
 
 
 def run_study(starts: int = 8, seed: int = 1, cycles: int = 5, scheme: Scheme | None = None,
-              max_evaluations: int = MAX_EVALUATIONS, workers: int | None = None,
+              max_evaluations: int | None = None, workers: int | None = None,
               e_star: dict[str, float] | None = None, landscape_points: int = 25,
               costs: tuple[str, ...] = ("j1", "j2", "j3"),
               controllers: tuple[str, ...] = ("pid",), wire: Wire | None = None,
-              surface: FodSurface | None = None, progress=None) -> StudyResult:
-    """The study for every controller in ``controllers`` (registry names)."""
+              surface: FodSurface | None = None, progress=None,
+              method: str = "nelder-mead") -> StudyResult:
+    """The study for every controller in ``controllers`` (registry names), every row optimised
+    by ``method`` from the row's first point (and, for Nelder-Mead, seeded random starts,
+    ``starts`` in all; seed ``seed + row index``). ``max_evaluations``: per Nelder-Mead start,
+    or a global method's whole search (default: ``core.optimise.BUDGETS``)."""
+    check_method(method)
     began = time.perf_counter()
     scheme = scheme or Scheme()
     wire, surface = wire or Wire(), surface or FodSurface()
@@ -173,16 +183,20 @@ def run_study(starts: int = 8, seed: int = 1, cycles: int = 5, scheme: Scheme | 
         space = spec.space()
         for index, row in enumerate(rows):
             first = row.thesis_gains if spec.name == "pid" else spec.params()
-            for start in starting_points(space, starts, seed + index, [first.vector()]):
-                tasks.append((row, first, start))
+            points = initial_points(space, method, starts, seed + index, [first.vector()])
+            if method == "nelder-mead":  # one task per start, as the starts run in parallel
+                tasks += [(row, first, [start], seed + index) for start in points]
+            else:
+                tasks.append((row, first, points, seed + index))
     with RunPool(workers) as pool:
         found: dict[tuple[str, Row], list[StartResult]] = {
             (spec.name, row): [] for spec in specs for row in rows}
-        task = _Task(cycles, scheme, max_evaluations, wire, surface)
-        for (row, params, _), result in zip(tasks, pool.map(task, tasks)):
-            found[(params.controller, row)].append(result)
-            if progress:
-                progress(row, result)
+        task = _Task(cycles, scheme, method, max_evaluations, wire, surface)
+        for (row, params, _, _), searches in zip(tasks, pool.map(task, tasks)):
+            for result in searches:
+                found[(params.controller, row)].append(result)
+                if progress:
+                    progress(row, result)
         evaluate = _Evaluate(cycles, scheme, wire, surface)
         on_model = dict(zip(rows, pool.map(evaluate, [(r.cost, r.thesis_gains, r.frequency)
                                                       for r in rows])))
@@ -218,7 +232,7 @@ def run_study(starts: int = 8, seed: int = 1, cycles: int = 5, scheme: Scheme | 
     runs = (sum(r.evaluations for r in results) + len(results) + len(rows)
             + sum(m.size for c in cross.values() for m in c.values()) + landscape_points ** 2)
     return StudyResult(results, frequencies, cross, widths, e_star, landscape,
-                       time.perf_counter() - began, runs, tuple(controllers))
+                       time.perf_counter() - began, runs, tuple(controllers), method)
 
 
 @dataclass(frozen=True)

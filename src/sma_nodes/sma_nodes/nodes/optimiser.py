@@ -1,6 +1,6 @@
 """``optimiser``: finds the parameters of a controller plug-in (``controller``, default ``pid``)
 that minimise J1, J2 or J3 for a reference, by Nelder-Mead (thesis coefficients) from several
-starts, and publishes its progress.
+starts or a global method (differential evolution, CMA-ES, TPE), and publishes its progress.
 
 Backends: ``graph`` drives the rig's plant/controller/reference nodes running under
 ``rig_namespace`` (each evaluation: parameters set on the controller node, run reset and
@@ -18,7 +18,7 @@ from std_msgs.msg import String
 from sma_nodes.core import RunConfig
 from sma_nodes.core import controllers as registry
 from sma_nodes.core.costs import COSTS
-from sma_nodes.core.optimise import MAX_EVALUATIONS, METHODS
+from sma_nodes.core.optimise import METHODS
 from sma_nodes.core.simulate import CONTROLLER
 from sma_nodes.errors import ParameterError
 from sma_nodes.nodes import config
@@ -39,11 +39,13 @@ class OptimiserNode(RigNode):
                      choices=BACKENDS)
         self.declare("rig_namespace", "/", "graph backend: namespace of the running rig")
         self.declare("starts", 8, "number of starting points", 1, 10_000)
-        self.declare("seed", 1, "seed of the random starting points", 0, 2**31 - 1)
+        self.declare("seed", 1, "seed of the random starting points and global methods", 0,
+                     2**31 - 1)
         self.declare("start", [0.0], "given starting points, flattened (for pid: "
                      "kp,ki,kd,kp,ki,kd,...); [0.0] for none")
         self.declare("method", "nelder-mead", "search method", choices=METHODS)
-        self.declare("max_evaluations", MAX_EVALUATIONS, "evaluations per start", 1, 1_000_000)
+        self.declare("max_evaluations", 0, "nelder-mead: evaluations per start; a global method: "
+                     "of the whole search; 0 for the method's default", 0, 1_000_000)
         self.declare("journal", "", "journal file to record and resume from ('' for none)")
         self.declare("bag_dir", "bags", "graph backend: folder of the evaluation bags")
         self.declare("timeout", 10.0, "graph backend: seconds to wait for a rig node", 0.1, 3600.0)
@@ -72,7 +74,7 @@ class OptimiserNode(RigNode):
                                           for k in range(0, len(flat), n)]
         return OptimiseSettings(
             cost=values["cost"], starts=values["starts"], seed=values["seed"], given=given,
-            method=values["method"], max_evaluations=values["max_evaluations"],
+            method=values["method"], max_evaluations=values["max_evaluations"] or None,
             backend=values["backend"], journal=values["journal"] or None,
             bag_dir=values["bag_dir"], timeout=values["timeout"],
             rig_namespace=values["rig_namespace"])
@@ -91,7 +93,8 @@ class OptimiserNode(RigNode):
                                   report=lambda text: self.get_logger().info(text.strip()),
                                   on_update=on_update)
         best = best_params(run_config, result.x)
-        summary = {"controller": best.controller, **best.as_dict(), "cost": result.cost,
+        summary = {"controller": best.controller, **best.as_dict(), "method": values["method"],
+                   "cost": result.cost,
                    "evaluations": result.evaluations,
                    "reused_from_journal": result.reused, "wall_time_s": result.wall_time_s,
                    "backend": values["backend"]}
