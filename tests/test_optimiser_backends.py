@@ -47,6 +47,27 @@ def test_interrupted_optimisation_resumes_from_its_journal(tmp_path):
         run_optimisation(CONFIG, other)
 
 
+@pytest.mark.parametrize("method", ["differential-evolution", "cma", "tpe"])
+def test_an_interrupted_global_search_resumes_from_its_journal(tmp_path, method):
+    common = {"cost": "j1", "seed": 7, "method": method, "max_evaluations": 70,
+              "given": [THESIS]}
+    uninterrupted = run_optimisation(CONFIG, OptimiseSettings(**common, workers=1))
+    settings = OptimiseSettings(**common, journal=str(tmp_path / "journal.jsonl"))
+
+    def stop_after_40(progress):
+        if progress["evaluations"] > 40:
+            raise SmaError("interrupted")
+
+    with pytest.raises(SmaError, match="interrupted"):
+        run_optimisation(CONFIG, settings, on_update=stop_after_40)
+    resumed = run_optimisation(CONFIG, settings)
+    assert resumed.reused >= 41 and resumed.evaluations == uninterrupted.evaluations
+    assert (resumed.x.tolist(), resumed.cost) == (uninterrupted.x.tolist(), uninterrupted.cost)
+    other = OptimiseSettings(**{**common, "seed": 8}, journal=settings.journal)
+    with pytest.raises(SmaError, match="another optimisation"):
+        run_optimisation(CONFIG, other)
+
+
 def test_optimiser_node_drives_a_rig_started_separately(ros, start_node):
     from rclpy.node import Node
     from std_msgs.msg import String
@@ -77,3 +98,4 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node):
     assert results[0]["controller"] == "pid"
     assert [results[0]["kp"], results[0]["ki"], results[0]["kd"]] == list(local.x)
     assert results[0]["cost"] == local.cost and progress
+    assert results[0]["method"] == "nelder-mead"
