@@ -273,9 +273,9 @@ def cmd_bag_layout(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- optimise
 
 def optimise_settings(args: argparse.Namespace, config: RunConfig):
-    from sma_nodes.optimiser import OptimiseSettings
+    from sma_nodes.optimiser import OptimiseSettings, search_space
 
-    space = config.space()
+    space = search_space(config, getattr(args, "bounds", None) or ())
     given = []
     for text in args.start or ():
         try:
@@ -292,7 +292,7 @@ def optimise_settings(args: argparse.Namespace, config: RunConfig):
         journal=args.journal, bag_dir=getattr(args, "bag_dir", "bags"), workers=args.workers,
         executor=getattr(args, "executor", "events"), timeout=getattr(args, "timeout", 10.0),
         rig_namespace=getattr(args, "attach", None) if args.backend == "graph" else None,
-        cluster=getattr(args, "cluster", None))
+        cluster=getattr(args, "cluster", None), space=space)
 
 
 def tune_dimension(spec: str):
@@ -321,6 +321,9 @@ def cmd_tune_external(args: argparse.Namespace) -> int:
                          "--tune NAME:LOW:HIGH (repeatable)")
     if args.journal:
         raise UsageError("--journal is not available with --controller external yet")
+    if args.bounds or args.compare:
+        raise UsageError("--bounds and --compare are for registered controllers: with "
+                         "--controller external, --tune NAME:LOW:HIGH sets the bounds")
     space = SearchSpace(tuple(tune_dimension(spec) for spec in args.tune))
     if len(set(space.names)) < space.size:
         raise UsageError(f"--tune names a parameter twice: {', '.join(space.names)}")
@@ -361,6 +364,8 @@ def cmd_optimise(args: argparse.Namespace) -> int:
         raise UsageError(f"--cluster {args.cluster} runs the starts in process on the cluster: "
                          "drop --journal / --backend graph (or give --frequencies)")
     config = config_from_args(args, with_controller=False)
+    if args.compare:
+        return compare_methods(args, config)
     report = ((lambda text: None) if args.json else
               (lambda text: print(text, file=sys.stderr, flush=True)))
     summary, best = optimise_job(config, optimise_settings(args, config), report)
@@ -368,7 +373,7 @@ def cmd_optimise(args: argparse.Namespace) -> int:
         print_json(summary)
     else:
         values = " ".join(f"{n}={v:.6g}" for n, v in best.controller.as_dict().items())
-        print(f"best {config.controller_name}: {values}; {args.cost.upper()} = "
+        print(f"best {config.controller_name} ({args.method}): {values}; {args.cost.upper()} = "
               f"{summary['cost']:.6g}, e_n = {summary['normalized']:.6g} "
               f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s)")
     return 0
@@ -427,6 +432,50 @@ def cmd_robust(args: argparse.Namespace) -> int:
         print(format_table(result))
         print(f"{result.runs:,} runs in {result.wall_time_s:.1f} s"
               + (f"; plot: {summary['plot']}" if args.plot else ""))
+
+
+def compare_methods(args: argparse.Namespace, config: RunConfig) -> int:
+    from sma_nodes.core.optimise import check_budget, check_method
+    from sma_nodes.optimiser import run_comparison
+    from sma_nodes.report import plot_comparison
+
+    if args.backend != "inproc" or args.journal:
+        raise UsageError("--compare runs in process: drop --backend graph and --journal")
+    if args.seeds is None or args.budget is None:
+        raise UsageError("--compare needs --seeds N and --budget RUNS")
+    methods = tuple(check_method(m.strip()) for m in args.compare.split(","))
+    check_budget(args.seeds, "seeds")
+    check_budget(args.budget, "budget")
+    plot = Path(args.plot or f"compare_{args.cost}.png")
+    if plot.exists() and not args.force:
+        raise UsageError(f"--plot {plot} exists: choose another file or add --force")
+    settings = optimise_settings(args, config)
+    if not args.json:
+        print(f"comparing {', '.join(methods)} on {args.cost.upper()} "
+              f"({config.controller_name}): {args.seeds} seeds x at most {args.budget} runs "
+              "each", file=sys.stderr, flush=True)
+    comparison = run_comparison(config, settings, methods, args.seeds, args.budget)
+    reference = config.reference
+    plot_comparison(comparison, plot, title=f"{args.cost.upper()}, " + (
+        f"{reference.frequency:g} Hz, {reference.cycles} cycles"
+        if hasattr(reference, "cycles") else "step"))
+    summary = {**comparison.summary(), "cost_function": args.cost,
+               "controller": config.controller_name, "plot": str(plot),
+               "reference": config.reference.describe()}
+    if args.json:
+        print_json(summary)
+        return 0
+    print(f"best known e_n {summary['best_known']:.6g}; runs to within "
+          f"{100 * comparison.tolerance:g} % of it, median over {args.seeds} seeds "
+          f"(budget {args.budget} runs)")
+    print(f"{'method':24s}{'runs to 1 %':>12s}{'reached':>9s}{'final e_n median':>18s}"
+          f"{'[min, max]':>22s}{'runs':>7s}{'wall s':>8s}")
+    for method, m in summary["methods"].items():
+        runs = "-" if m["runs_to_within_median"] is None else f"{m['runs_to_within_median']:.0f}"
+        spread = f"[{m['final_min']:.5g}, {m['final_max']:.5g}]"
+        print(f"{method:24s}{runs:>12s}{m['reached']:>9s}{m['final_median']:18.6g}"
+              f"{spread:>22s}{m['runs_median']:7.0f}{m['wall_time_median_s']:8.1f}")
+    print(f"plot: {plot}")
     return 0
 
 
@@ -474,12 +523,14 @@ def cmd_study(args: argparse.Namespace) -> int:
     with study_pool(args.cluster, args.workers, args.journal, header,
                     progress=not args.json) as pool:
         study = run_study(starts=args.starts, seed=args.seed, cycles=args.cycles,
-                          e_star=e_star, controllers=names, pool=pool,
+                          e_star=e_star, controllers=names, pool=pool, method=args.method,
+                          max_evaluations=args.max_evaluations,
                           wire=model.wire if model else None,
                           surface=model.surface if model else None)
     report = write_report(study, Path(args.out), cycles=args.cycles)
     pid = study.rows_of("pid")
-    summary = {"report": str(report), "wall_time_s": study.wall_time_s, "runs": study.runs,
+    summary = {"report": str(report), "method": study.method,
+               "wall_time_s": study.wall_time_s, "runs": study.runs,
                "rows": len(study.rows), "controllers": list(names),
                "meets_bar": all(r.meets_bar for r in pid),
                "beats_printed": sum(r.beats_printed for r in pid),
@@ -488,7 +539,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
     else:
-        text = f"report: {report} ({study.runs} runs in {study.wall_time_s:.1f} s"
+        text = (f"report: {report} ({study.method}, {study.runs} runs in "
+                f"{study.wall_time_s:.1f} s")
         if pid:
             text += (f"; every PID row {'meets' if summary['meets_bar'] else 'does NOT meet'} "
                      f"the bar; {summary['beats_printed']}/{len(pid)} rows beat the printed e_n")
@@ -622,6 +674,8 @@ def cmd_excite(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- entry point
 
 def build_parser() -> argparse.ArgumentParser:
+    from sma_nodes.core.optimise import METHODS
+
     parser = _Parser(prog="sma-rig", description=__doc__)
     parser.add_argument("--plugin", action="append", metavar="MODULE",
                         help="import a module that registers controllers (repeatable)")
@@ -719,6 +773,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_cluster_argument(opt)
     add_robust_arguments(opt)
     opt.add_argument("--json", action="store_true")
+    cmp = opt.add_argument_group("comparing methods (sample efficiency)")
+    cmp.add_argument("--compare", metavar="METHODS",
+                     help="comma-separated methods to compare on this problem instead of "
+                     "optimising, e.g. nelder-mead,differential-evolution,cma,tpe")
+    cmp.add_argument("--seeds", type=int, default=None,
+                     help="--compare: seeds per method (--seed, --seed + 1, ...)")
+    cmp.add_argument("--budget", type=int, default=None,
+                     help="--compare: runs each search may spend")
+    cmp.add_argument("--force", action="store_true", help="--compare: overwrite --plot")
     opt.set_defaults(handler=cmd_optimise)
 
     st = commands.add_parser("study", help="re-optimise Tables 6.1-6.3, cross-evaluate, "
@@ -727,6 +790,11 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--force", action="store_true", help="write into an existing --out folder")
     st.add_argument("--starts", type=int, default=8)
     st.add_argument("--seed", type=int, default=1)
+    st.add_argument("--method", choices=METHODS, default="nelder-mead",
+                    help="search method of every row")
+    st.add_argument("--max-evaluations", type=int, default=None,
+                    help="nelder-mead: per start (600); a global method: its whole search "
+                    "(default: the method's budget)")
     st.add_argument("--cycles", type=int, default=5)
     st.add_argument("--workers", type=int, default=None)
     st.add_argument("--e-star", type=float, default=None,
@@ -858,13 +926,17 @@ def add_robust_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--risk", default="mean", help=f"over the wires: {RISKS}")
     group.add_argument("--robust-only", action="store_true", help="skip the nominal and "
                        "per-frequency optima it is compared with")
-    group.add_argument("--plot", metavar="PNG", help="e_n against frequency for the robust "
-                       "and the nominal controller, with the population's band")
+    group.add_argument("--plot", metavar="PNG", help="robust: e_n against frequency for the "
+                       "robust and the nominal controller, with the population's band; "
+                       "--compare: e_n against runs (default compare_<cost>.png); never "
+                       "overwritten (--compare: unless --force)")
 
 
 def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
     from sma_nodes.core.costs import COSTS
-    from sma_nodes.core.optimise import MAX_EVALUATIONS, METHODS
+    from sma_nodes.core.optimise import BUDGETS, METHODS
+
+    budgets = ", ".join(f"{m} {n}" for m, n in BUDGETS.items() if m != "nelder-mead")
 
     group = parser.add_argument_group("optimiser")
     group.add_argument("--cost", choices=COSTS, default="j1")
@@ -873,9 +945,14 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
                        help="a given starting point, the controller's parameters in order "
                        "(pid: KP,KI,KD; repeatable); random ones fill up --starts")
     group.add_argument("--seed", type=int, default=1, help="seed of the random starts")
-    group.add_argument("--method", choices=METHODS, default="nelder-mead")
-    group.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
-                       help="per start (fminsearch: 200 x 3)")
+    group.add_argument("--method", choices=METHODS, default="nelder-mead",
+                       help="nelder-mead (multi-start, the thesis's) or a global search")
+    group.add_argument("--max-evaluations", type=int, default=None,
+                       help="nelder-mead: per start (fminsearch: 200 x 3 = 600); a global "
+                       f"method: its whole search (defaults {budgets})")
+    group.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH",
+                       help="search NAME only within [LOW, HIGH] (repeatable; default: the "
+                       "controller's declared bounds, see sma-rig controllers)")
     group.add_argument("--workers", type=int, default=None,
                        help="worker processes for the starts (default: one per core)")
 
