@@ -102,6 +102,8 @@ class RecorderNode(RigNode):
 
     def open(self, path: str) -> None:
         self.error: str | None = None  # why writing stopped (disk full): the run fails with it
+        if self.state == "failed":  # a new bag after a failed one
+            self.set_state("idle")
         self.queues = {key: deque() for key in topics.RECORDED}
         self.values = {key: [] for key in topics.RECORDED}
         self.clock_times: list[int] = []
@@ -225,6 +227,7 @@ class RecorderNode(RigNode):
         try:
             self.writer.write(key, t_ns, raw)
         except OSError as error:  # disk full, file system gone: stop recording, say why
+            self.error = self.error or f"{self.writer.file_path}: {error.strerror or error}"
             self.fail(error)
             return
         if self.keep:
