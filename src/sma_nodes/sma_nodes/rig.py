@@ -373,7 +373,8 @@ class RigClient:
         finished_ok = False
         try:
             self.prepare(params)
-            self.open_recorder(bag, params)
+            with lifetime.deferred():
+                self.open_recorder(bag, params)
             self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
             self.rig.ready_timeout = self.rig.timeout
             self.status.pop("plant", None)
@@ -428,7 +429,9 @@ class RigClient:
             if not self.checked:
                 self.check_attached()
             self.prepare(params)
-            writer = self.open_recorder(bag, params)
+            # a signal meanwhile comes once the new bag is the recorder's (finished below)
+            with lifetime.deferred():
+                writer = self.open_recorder(bag, params)
             self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
             self.rig.ready_timeout = self.rig.timeout  # up: from now on every wait is short
             self.status.pop("plant", None)
