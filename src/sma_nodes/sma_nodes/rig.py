@@ -479,11 +479,11 @@ class RigClient:
             elif time.monotonic() - progress[1] > self.rig.timeout:
                 raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
                                   f"{count}: a node is stuck or gone")
-            # the plant's done says how many samples the run has: every subscription may
-            # still be short by the same count when it comes (all four lag alike under load)
-            ticks = self.status.get("plant", {}).get("steps", len(self.recorder.clock_times))
+            # the plant's done says how many steps the run has (samples: one more): every
+            # subscription may still be short by the same count then (they lag alike)
+            steps = self.status.get("plant", {}).get("steps")
             return (state == "done" and self.recorder.complete()
-                    and len(self.recorder.clock_times) == ticks)
+                    and (steps is None or len(self.recorder.clock_times) == steps + 1))
 
         self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
 
