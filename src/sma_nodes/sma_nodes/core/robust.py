@@ -43,6 +43,7 @@ import numpy as np
 
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.costs import COSTS
+from sma_nodes.core.optimise import check_budget, check_method
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave
 from sma_nodes.core.simulate import RunConfig, simulate
@@ -368,7 +369,7 @@ class RobustSettings:
     starts: int = 8
     given: tuple[tuple[float, ...], ...] = ()
     method: str = "nelder-mead"
-    max_evaluations: int = 600
+    max_evaluations: int | None = None  # the method's default (core.optimise.BUDGETS)
     compare: bool = True  # also the nominal and the per-frequency optima
 
     def __post_init__(self) -> None:
@@ -380,8 +381,10 @@ class RobustSettings:
             raise ParameterError("cost", self.cost, f"must be one of {list(COSTS)}")
         if int(self.samples) < 1:
             raise ParameterError("population-samples", self.samples, "must be >= 1")
-        if self.starts < 1 or self.max_evaluations < 1:
-            raise ParameterError("starts", self.starts, "starts and max_evaluations must be >= 1")
+        check_method(self.method)
+        check_budget(self.max_evaluations)
+        if self.starts < 1:
+            raise ParameterError("starts", self.starts, "must be >= 1")
 
 
 @dataclass
@@ -446,10 +449,11 @@ def _phase(pool, label: str):
 def search(objective: BandObjective, settings: RobustSettings, pool=None) -> tuple:
     """(x, cost, evaluations) of the multi-start search (the optimiser's API; the one call
     that depends on its signature)."""
-    from sma_nodes.core.optimise import optimise, starting_points
+    from sma_nodes.core.optimise import initial_points, optimise
 
     space = objective.config.space()
-    starts = starting_points(space, settings.starts, settings.seed, settings.given)
+    starts = initial_points(space, settings.method, settings.starts, settings.seed,
+                            settings.given)
     result = optimise(objective, space, starts, method=settings.method,
                       max_evaluations=settings.max_evaluations, seed=settings.seed, pool=pool)
     return np.asarray(result.x, dtype=float), float(result.cost), int(result.evaluations)
