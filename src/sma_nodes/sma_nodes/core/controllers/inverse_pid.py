@@ -37,7 +37,7 @@ import numpy as np
 
 from sma_nodes.core import kernel
 from sma_nodes.core.controllers import ControllerParams, ControllerSpec, register
-from sma_nodes.core.schema import param
+from sma_nodes.core.controllers.pid import gain
 
 NS = kernel.NS
 CAPACITY = 64
@@ -56,19 +56,14 @@ SCRATCH0 = STAIRS0 + STAIRS
 STATE_SIZE = SCRATCH0 + STAIRS
 
 
-def _gain(default: float, unit: str, doc: str, start_high: float):
-    return param(default, low=0.0, high=1000.0, unit=unit, doc=doc,
-                 search=dict(scale="log0", start_high=start_high, floor=1e-3))
-
-
 @dataclass(frozen=True)
 class InversePidParams(ControllerParams):
     """Gains of the PID that corrects what the feedforward leaves."""
 
     controller = "inverse-pid"
-    kp: float = _gain(0.5, "A/mm", "proportional gain of the feedback", 20.0)
-    ki: float = _gain(0.1, "A/(mm s)", "integral gain of the feedback", 12.0)
-    kd: float = _gain(0.1, "A s/mm", "derivative gain of the feedback", 12.0)
+    kp: float = gain(0.5, "A/mm", "proportional gain of the feedback", 20.0)
+    ki: float = gain(0.1, "A/(mm s)", "integral gain of the feedback", 12.0)
+    kd: float = gain(0.1, "A s/mm", "derivative gain of the feedback", 12.0)
 
 
 def pack(params: InversePidParams, wire, surface) -> np.ndarray:

@@ -18,7 +18,9 @@ from sma_nodes.core.schema import param
 NS = kernel.NS
 
 
-def _gain(default: float, unit: str, doc: str, start_high: float):
+def gain(default: float, unit: str, doc: str, start_high: float):
+    """A non-negative gain: [0, 1000], searched on the log0 scale (shared by PID-like
+    controllers)."""
     return param(default, low=0.0, high=1000.0, unit=unit, doc=doc,
                  search=dict(scale="log0", start_high=start_high, floor=1e-3))
 
@@ -28,9 +30,9 @@ class Gains(ControllerParams):
     """PID gains (eq. 4.1); non-negative as in the thesis (defaults: Table 6.1, 0.25 Hz)."""
 
     controller = "pid"
-    kp: float = _gain(1.1477, "A/mm", "proportional gain", 20.0)
-    ki: float = _gain(0.4265, "A/(mm s)", "integral gain", 12.0)
-    kd: float = _gain(1.3460, "A s/mm", "derivative gain", 12.0)
+    kp: float = gain(1.1477, "A/mm", "proportional gain", 20.0)
+    ki: float = gain(0.4265, "A/(mm s)", "integral gain", 12.0)
+    kd: float = gain(1.3460, "A s/mm", "derivative gain", 12.0)
 
 
 @kernel.controller
