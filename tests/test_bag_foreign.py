@@ -348,6 +348,19 @@ def test_killed_recorder_bag_is_recovered_losing_at_most_the_chunk_being_written
     one_line_error(sma_rig("bag", "recover", str(bag), ok=False), "exists")
     one_line_error(sma_rig("bag", "recover", str(fixed), "--out", str(tmp_path / "x"),
                            ok=False), "nothing to recover")
+    # evaluate scores its whole cycles: equal to a run of that many cycles in process (a run is
+    # causal); a bag cut in its first cycle holds nothing to score
+    steps_per_cycle = 2200  # 4 s at the thesis's 1.8 ms step (v-fd lands on every switch)
+    if written // 5 < steps_per_cycle:
+        one_line_error(sma_rig("evaluate", str(fixed), ok=False), "nothing to score")
+        return
+    scored = json.loads(sma_rig("evaluate", str(fixed), "--json").stdout)
+    cycles = scored["reference"]["cycles"]
+    assert cycles == (report["topics"]["/reference"] - 1) // steps_per_cycle
+    assert scored["inferred"]["partial"].endswith("(the run record's run had 2)")
+    alone = simulate(RunConfig(SquareWave(0.25, cycles), Gains(1.1477, 0.4265, 1.346))).costs
+    assert scored["j1"] == pytest.approx(alone.j1, rel=1e-12)
+    assert scored["j3"] == pytest.approx(alone.j3, rel=1e-12)
 
 
 def test_a_finished_bag_and_a_foreign_one_both_evaluate_through_the_library(tmp_path, run):

@@ -8,16 +8,20 @@ what died, leaves no process behind and leaves a bag that can be read.
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import shutil
 import signal
 import time
+from pathlib import Path
 
 import pytest
+from commands import one_line_error, sma_rig
 from processes import Command, wait_for
 
 from sma_nodes.bag import read_bag
+from sma_nodes.core import RunConfig, SquareWave, simulate
 
 KILLS = int(os.environ.get("SMA_FAULT_KILLS", "1"))
 SEED = int(os.environ.get("SMA_FAULT_SEED", "12"))
@@ -44,6 +48,27 @@ def message_count(bag) -> int:
     return sum(channel.count() for channel in bag.channels.values())
 
 
+def recovered(bag) -> str:
+    """`sma-rig bag recover` rebuilds the unfinished bag; `evaluate` scores its whole cycles as
+    a run of that many cycles in process (or says there is no whole cycle to score)."""
+    if not list(bag.glob("*.mcap")):
+        return "killed before the recorder wrote anything"
+    report = json.loads(sma_rig("bag", "recover", str(bag), "--json").stdout)
+    fixed = Path(report["bag"])
+    assert not read_bag(fixed).truncated
+    scored = sma_rig("evaluate", str(fixed), "--json", ok=False)
+    if scored.returncode == 2:
+        one_line_error(scored, "nothing to score")
+        return f"recovered {report['messages']} messages, no whole cycle"
+    assert scored.returncode == 0, scored.stderr
+    summary = json.loads(scored.stdout)
+    cycles = summary["reference"]["cycles"]
+    alone = simulate(RunConfig(SquareWave(0.25, cycles))).costs
+    assert summary["j1"] == pytest.approx(alone.j1, rel=1e-12), (summary, alone)
+    return (f"recovered {report['messages']} messages, {cycles} whole cycle(s) scored "
+            "= in process")
+
+
 def kill_during_a_run(work, victim: str, delay: float) -> str:
     bag = work / "bag"
     command = Command(work, "rig", *RUN, "--bag", str(bag))
@@ -57,7 +82,9 @@ def kill_during_a_run(work, victim: str, delay: float) -> str:
         if command.process.poll() is not None:
             return f"finished before the kill at {delay:.2f} s"
         pid = command.pid if victim == "runner" else command.node_pid(victim)
-        assert pid is not None, (victim, command.nodes())
+        if pid is None:  # the run ended between the two looks: its nodes are stopping
+            assert command.wait(ENDS_WITHIN_S) == 0, command.stderr()
+            return f"finished (nodes stopped) before the kill at {delay:.2f} s"
         killed = time.monotonic()
         os.kill(pid, signal.SIGKILL)
         if victim == "runner":
@@ -65,12 +92,9 @@ def kill_during_a_run(work, victim: str, delay: float) -> str:
             wait_for(lambda: not command.nodes(), ENDS_WITHIN_S,
                      "the nodes to follow their runner")
             took = time.monotonic() - killed
-            # TODO(i11): `sma-rig bag recover` + `evaluate` here, once they exist
-            messages = message_count(read_bag(bag, allow_truncated=True))
             # the runner could not clean up: its node logs are the only thing left in tmp
             assert all(name.startswith("sma_rig_logs_") for name in command.leftover_temp())
-            return (f"killed at {delay:.2f} s, nodes gone {took:.1f} s later, unfinished bag "
-                    f"read: {messages} messages")
+            return f"killed at {delay:.2f} s, nodes gone {took:.1f} s later, " + recovered(bag)
         status = command.wait(ENDS_WITHIN_S)
         took = time.monotonic() - killed
         lines = command.error_lines()

@@ -76,7 +76,7 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
     spin_until(executor, lambda: status["recorder"]["messages"]["current"] == samples
                and status["recorder"]["messages"]["contraction"] == samples
                and status["recorder"]["run_record"], 120, "the recorder to record everything")
-    assert recorder.stop(signal.SIGINT, 30) == 0, recorder.text()
+    assert recorder.stop(signal.SIGINT, 30) == 130, recorder.text()
 
     scored = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
     local = simulate(config).costs
@@ -150,5 +150,5 @@ def test_recorder_run_config_on_the_command_line(start_node, tmp_path):
     deadline = time.monotonic() + 60
     while not list((tmp_path / "quoted").glob("*.mcap")) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert recorder.stop(signal.SIGINT, 30) == 0, recorder.text()
+    assert recorder.stop(signal.SIGINT, 30) == 130, recorder.text()
     assert read_bag(tmp_path / "quoted").run_record() == json.loads(text)

@@ -302,7 +302,7 @@ def test_a_node_signalled_while_it_starts_exits_cleanly(start_node):
         node = start_node(("plant", "controller", "reference")[k % 3])
         wait_for(lambda n=node: importing_numpy(n.process.pid), 60, "the imports")
         let_time_pass(node.process, rng.uniform(0.0, 1.5))
-        assert node.stop(sig, timeout=30) == 0, node.text()
+        assert node.stop(sig, timeout=30) == 128 + sig, node.text()
         assert "Traceback" not in node.text(), node.text()
 
 

@@ -214,7 +214,8 @@ def test_killed_controller_ends_a_run_with_an_error(domain):
 @pytest.mark.parametrize("executor", ["events", "single"])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_nodes_shut_down_cleanly_on_signals(ros, start_node, executor, sig):
-    """Signalled once up and spinning (each has published its status): exit 0, no traceback.
+    """Signalled once up and spinning (each has published its status): exit 128 + signal
+    (130 / 143, as a command), no traceback.
     (Signals during start-up: test_reliability.)"""
     context, executor_ = ros
     names = ("plant", "controller", "reference")
@@ -226,7 +227,7 @@ def test_nodes_shut_down_cleanly_on_signals(ros, start_node, executor, sig):
                                                        for n in nodes),
                timeout=120, what="every node up")
     assert all(n.process.poll() is None for n in nodes), [n.text() for n in nodes]
-    assert [n.stop(sig, timeout=30) for n in nodes] == [0, 0, 0]
+    assert [n.stop(sig, timeout=30) for n in nodes] == [128 + sig] * 3
     assert not any("Traceback" in n.text() for n in nodes)
 
 

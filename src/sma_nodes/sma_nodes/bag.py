@@ -15,7 +15,7 @@ import mmap
 import os
 import struct
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +30,7 @@ MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_METADATA = 0x0C
 RUN_METADATA = "sma_nodes.run"
+RECOVERED_METADATA = "sma_nodes.recovered"  # written by recover_bag: the run may end early
 CHUNK_BYTES = 64 * 1024  # a killed recorder loses at most one chunk: ~1,500 messages
 
 # A Message record whose payload is 12 bytes (CDR header + float64, or + Time): 43 bytes.
@@ -785,6 +786,8 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> dict:
         lost += scan.unread
         file_rows.append((name, first or 0, last - (first or 0), total))
         if index == len(files) - 1:
+            writer.add_metadata(RECOVERED_METADATA, {"source": str(folder),
+                                                     "lost_bytes": str(lost)})
             info_out = bag_metadata(file_rows, [(t, kinds[t], qos[t], hashes[t], counts[t])
                                                 for t in counts])
             writer.add_metadata("rosbag2", rosbag2_record(info_out))
@@ -886,6 +889,29 @@ def _recover_wave(t_rel: np.ndarray, r: np.ndarray, grid: bool) -> tuple:
         return (switches, *_fit_wave(t_rel, switches, q, step), False)
 
 
+def _whole_cycles(bag: Bag, topic: str, t_ref, r, t_y, y) -> tuple:
+    """A recovered bag's run may have been cut short: its samples up to the end of the last
+    whole square-wave cycle (the sample before the next rise, or the bag's last sample if its
+    low half lasted as long as the high half), and what that is. A step cannot be cut."""
+    changes = np.flatnonzero(np.diff(r) != 0.0)  # the last sample before each level change
+    m = len(changes)  # rises at changes[0], [2], ...; cycle k (1-based) ends at changes[2k]
+    if m < 2 or len(np.unique(r)) != 2:
+        raise BagError(f"{bag.path}: the recovered {topic} holds no whole square-wave cycle "
+                       f"({len(r)} samples): nothing to score")
+    cycles, end = (m - 1) // 2, None
+    if m % 2 == 0:  # cut (or ended) in a low half: whole if it lasted as long as the high one
+        high = t_ref[changes[-1]] - t_ref[changes[-2]]
+        if t_ref[-1] - t_ref[changes[-1]] >= high - 0.5 * float(np.median(np.diff(t_ref))):
+            cycles, end = m // 2, len(r)
+    if cycles == 0:
+        raise BagError(f"{bag.path}: the recovered {topic} ends in its first cycle "
+                       f"({len(r)} samples): nothing to score")
+    if end is None:
+        end = int(changes[2 * cycles]) + 1
+    return (t_ref[:end], r[:end], t_y[:end], y[:end],
+            f"a recovered bag: its {cycles} whole cycle(s), the first {end} of {len(r)} samples")
+
+
 def evaluate_bag(path: str | Path, namespace: str | None = None,
                  reference_topic: str | None = None, contraction_topic: str | None = None,
                  frequency: float | None = None, cycles: int | None = None,
@@ -908,10 +934,15 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
     t_y, y = measured.times(), measured.values()
     if not len(t_ref) or not len(t_y):
         raise BagError(f"{bag.path}: {target.topic} or {measured.topic} has no messages")
+    if RECOVERED_METADATA in bag.metadata:  # the torn chunk may have cut a step's messages
+        t_ref, r, t_y, y = (a[:min(len(t_ref), len(t_y))] for a in (t_ref, r, t_y, y))
     if len(t_ref) != len(t_y):
         raise BagError(f"{bag.path}: {len(t_ref)} {target.topic} but {len(t_y)} "
                        f"{measured.topic} messages: the k-th messages cannot be paired")
     grid = bool((t_ref == t_y).all())
+    partial = None
+    if RECOVERED_METADATA in bag.metadata:
+        t_ref, r, t_y, y, partial = _whole_cycles(bag, target.topic, t_ref, r, t_y, y)
     t_rel = t_ref - t_ref[0]
     if (np.diff(t_rel) <= 0).any():
         raise BagError(f"{bag.path}: {target.topic} log times are not increasing")
@@ -928,6 +959,9 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
         except (KeyError, TypeError, SmaError) as error:
             raise BagError(f"{bag.path}: the run record's reference {record['reference']!r} "
                            f"is not one ({error})") from None
+        if partial is not None and isinstance(reference, SquareWave):
+            partial = f"{partial} (the run record's run had {reference.cycles})"
+            reference = replace(reference, cycles=recovered.cycles)
     given = {k: v for k, v in (("frequency", frequency), ("cycles", cycles),
                                ("amplitude", amplitude)) if v is not None}
     if given:
@@ -976,6 +1010,8 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
         "run_record": record is not None,
         "switch_samples": "on the switch times" if exact else "re-timed onto the switch times",
     }
+    if partial is not None:
+        inferred["partial"] = partial
     if not exact:
         inferred["scored_on"] = (f"{target.topic} log times from the first, re-timed "
                                  "piecewise linearly onto the switch times")

@@ -244,6 +244,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"  {inferred['samples']} samples of {inferred['topics']['reference']} and "
               f"{inferred['topics']['contraction']}, stamped {inferred['stamping']}; "
               f"reference: {inferred['reference_source']}")
+        if "partial" in inferred:
+            print(f"  scored: {inferred['partial']}")
     return 0
 
 

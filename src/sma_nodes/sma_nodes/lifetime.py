@@ -81,10 +81,8 @@ def on_start() -> None:
     kind = executable()
     if kind is None or threading.current_thread() is not threading.main_thread():
         return
-    # a node stopped while it starts is a node stopped as asked (0); a command says 130/143
-    status = (lambda signum: 0) if kind == "node" else (lambda signum: 128 + signum)
-    for signum in SIGNALS:
-        signal.signal(signum, _quiet_exit(status))
+    for signum in SIGNALS:  # 130 / 143, nodes and commands alike
+        signal.signal(signum, _quiet_exit(lambda signum: 128 + signum))
     follow_parent()
 
 

@@ -302,14 +302,15 @@ def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
 
 
 def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -> int:
-    """``main()`` of a node that serves until SIGINT/SIGTERM.
+    """``main()`` of a node that serves until SIGINT/SIGTERM (exit status 130/143, as a
+    command's).
 
     rclpy's own signal handlers are replaced by Python ones that complete a future: the events
     executor otherwise ignores SIGTERM. The node's steady timer returns control to Python
     regularly, so the handlers run even while the executor waits.
     """
 
-    def spin(node: RigNode, stop: rclpy.task.Future) -> None:
+    def spin(node: RigNode, stop: rclpy.task.Future) -> int:
         executor = make_executor(node.declare(
             "executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events "
             "(EventsExecutor, faster)", choices=EXECUTORS, read_only=True))
@@ -318,6 +319,7 @@ def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -
             # with no timeout the events executor never returns (nor serves services)
             executor.spin_until_future_complete(stop, timeout_sec=1.0)
         executor.shutdown()
+        return 128 + stop.result() if stop.done() else 0  # 130 / 143, as every command
 
     return _main(node_class, args, spin)
 
