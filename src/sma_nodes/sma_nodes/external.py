@@ -18,7 +18,10 @@ than there were samples, and that answer arrives within a few answer latencies o
 sample. The rig waits that long after the run (``settle_s``) and counts, so the detection needs
 no clock. To name the sample, it uses the middleware's send stamps: the first answer j sent
 before sample j was (an answer cannot precede its sample) follows the sample answered twice.
-(Across machines with unsynchronised clocks only that name can be off, not the detection.)
+A controller pre-empted between its two sends can make the stamps name a later sample, so the
+name is narrowed to the latest answer at or before j that repeats its predecessor's value bit
+for bit (a duplicate is the same message). (Across machines with unsynchronised clocks only
+that name can be off, not the detection.)
 Any violation ends the run with ``ContractViolation`` (one line); what was measured - the
 node's name, its answer latency (p50/p99/max, arrival at the rig of the k-th contraction to
 that of the k-th current) and the violations - is returned with the run and stored in the bag
@@ -182,6 +185,7 @@ class AnswerMonitor(Node):
     def reset(self) -> None:
         self.sample_sent, self.sample_received = array("q"), array("q")
         self.answer_sent, self.answer_received = array("q"), array("q")
+        self.answer_value = array("d")
         self.last_sample = time.monotonic_ns()  # steady time of the latest sample's arrival
         self.first_bad: tuple[int, float] | None = None  # (sample, value) of a non-finite answer
         self.clamped = 0  # answers outside the current limits (the plant clamps them)
@@ -206,6 +210,7 @@ class AnswerMonitor(Node):
                 self.first_bad = (self.answers, value)
         elif not self.limits[0] <= value <= self.limits[1]:
             self.clamped += 1
+        self.answer_value.append(value)
         self.answer_sent.append(info["source_timestamp"])
         self.answer_received.append(info["received_timestamp"])
 
@@ -220,12 +225,16 @@ class AnswerMonitor(Node):
         return (answers - samples) * 1e-9
 
     def first_unprompted(self) -> int:
-        """The first answer j that was sent before sample j was (by the senders' stamps), or
-        the first answer without a sample: the controller had then sent more answers than it
-        had been sent samples."""
+        """The duplicate answer: the first answer j that was sent before sample j was (by the
+        senders' stamps), or the first answer without a sample (the controller had then sent
+        more answers than it had been sent samples); narrowed to the latest answer at or
+        before j that repeats the previous answer's value bit for bit, if there is one."""
         answers, samples = self._pairs(self.answer_sent, self.sample_sent)
         early = np.flatnonzero(answers < samples)
-        return int(early[0]) if len(early) else min(self.samples, self.answers)
+        j = int(early[0]) if len(early) else min(self.samples, self.answers)
+        bits = np.array(self.answer_value, dtype=np.float64)[:j + 1].view(np.int64)
+        repeats = np.flatnonzero(bits[1:] == bits[:-1]) + 1
+        return int(repeats[-1]) if len(repeats) else j
 
 
 @dataclass
