@@ -23,4 +23,8 @@ def test_bench_quick_reports_the_figures(domain):  # minutes on a loaded machine
         assert realtime["p99_period_error_ms"] >= 0.0 and realtime["steps"] > 0, key
         assert abs(realtime["drift"]) < 1e-6, key  # integrates over the wall time that passed
     assert figures["scalar_steps"] == 19_000
+    from sma_nodes.core.controllers import names
+    assert sorted(figures["scalar_by_controller"]) == sorted(names())  # every controller
+    for name, kernel in figures["scalar_by_controller"].items():
+        assert kernel["steps_per_s"] > kernel["plain_python_steps_per_s"] > 0, name
     assert "study_wall_s" not in figures and "peak_rss_mb_1h" not in figures

@@ -35,17 +35,28 @@ print(json.dumps({"steps": result.steps, "wall_time_s": result.wall_time_s,
 
 
 _PLAIN = """
-import json, time
-from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
+import json, sys, time
+from sma_nodes.bench import controller_config
+from sma_nodes.core import simulate
 from sma_nodes.core.kernel import HAVE_NUMBA
-config = RunConfig(SquareWave(0.05, 5), Gains(7.9383, 4.4434, 2.0528))
-best = float("inf")
-for _ in range(3):
-    began = time.perf_counter()
-    steps = simulate(config).steps
-    best = min(best, time.perf_counter() - began)
-print(json.dumps({"steps_per_s": steps / best, "compiled": HAVE_NUMBA}))
+figures = {"compiled": HAVE_NUMBA}
+for name in sys.argv[1:]:
+    config = controller_config(name)
+    best = float("inf")
+    for _ in range(3):
+        began = time.perf_counter()
+        steps = simulate(config).steps
+        best = min(best, time.perf_counter() - began)
+    figures[name] = steps / best
+print(json.dumps(figures))
 """
+
+
+def controller_config(name: str) -> RunConfig:
+    """The scalar run with controller ``name`` (its default parameters; PID: Table 6.2's)."""
+    from sma_nodes.core import controllers as registry
+
+    return SCALAR if name == "pid" else SCALAR.with_controller(registry.get(name).params())
 
 
 def _python(code: str, *args: str, **env: str) -> dict:
@@ -64,6 +75,7 @@ def best_time(function, repeat: int) -> float:
 
 
 def run_bench(quick: bool = False, log=print) -> dict:
+    from sma_nodes.core import controllers as registry
     from sma_nodes.core.kernel import HAVE_NUMBA
     from sma_nodes.core.parallel import RunPool, default_workers
     from sma_nodes.core.simulate import RunCost
@@ -77,12 +89,24 @@ def run_bench(quick: bool = False, log=print) -> dict:
     run_s = best_time(lambda: simulate(SCALAR), 30)
     figures.update(scalar_run_ms=run_s * 1e3, scalar_steps=steps,
                    scalar_steps_per_s=steps / run_s)
-    plain = _python(_PLAIN, NUMBA_DISABLE_JIT="1")  # the same kernel source, interpreted
-    figures.update(plain_python_steps_per_s=plain["steps_per_s"],
-                   compiled_to_plain_python=figures["scalar_steps_per_s"] / plain["steps_per_s"])
+    names = registry.names()
+    plain = _python(_PLAIN, *names, NUMBA_DISABLE_JIT="1")  # the same source, interpreted
+    figures.update(plain_python_steps_per_s=plain["pid"],
+                   compiled_to_plain_python=figures["scalar_steps_per_s"] / plain["pid"])
     log(f"scalar: {steps} steps in {run_s * 1e3:.2f} ms ({steps / run_s / 1e6:.1f} M steps/s; "
-        f"plain Python {plain['steps_per_s'] / 1e3:.0f} k steps/s: "
+        f"plain Python {plain['pid'] / 1e3:.0f} k steps/s: "
         f"{figures['compiled_to_plain_python']:.0f}x)")
+    by_controller = {}
+    for name in names:  # every controller's run loop, the same scalar run
+        config = controller_config(name)
+        simulate(config)
+        by_controller[name] = {"steps_per_s": steps / best_time(lambda c=config: simulate(c), 30),
+                               "plain_python_steps_per_s": plain[name]}
+        by_controller[name]["compiled_to_plain_python"] = (
+            by_controller[name]["steps_per_s"] / plain[name])
+        log(f"  {name}: {by_controller[name]['steps_per_s'] / 1e6:.1f} M steps/s, "
+            f"{by_controller[name]['compiled_to_plain_python']:.0f}x plain Python")
+    figures["scalar_by_controller"] = by_controller
     with tempfile.TemporaryDirectory() as cache:
         cold = _python(_FIRST_CALL, NUMBA_CACHE_DIR=cache)
         warm = _python(_FIRST_CALL, NUMBA_CACHE_DIR=cache)
@@ -109,6 +133,10 @@ def run_bench(quick: bool = False, log=print) -> dict:
         study = run_study()
         figures.update(study_wall_s=study.wall_time_s, study_runs=study.runs)
         log(f"study: {study.runs} runs in {study.wall_time_s:.1f} s")
+        every = run_study(controllers=names)
+        figures.update(study_all_controllers_wall_s=every.wall_time_s,
+                       study_all_controllers_runs=every.runs)
+        log(f"study of {', '.join(names)}: {every.runs} runs in {every.wall_time_s:.1f} s")
         short = _python(_LONG_RUN, "600")
         hour = _python(_LONG_RUN, "3600")
         figures.update(peak_rss_mb_10min=short["peak_rss_mb"], peak_rss_mb_1h=hour["peak_rss_mb"],
