@@ -47,6 +47,7 @@ POLISHED = 3        # basins polished: the best point's and the best of two othe
 BASIN_APART = 0.2   # unit-cube distance between the points of different basins
 DE_POPULATION = 10   # scipy's popsize: members per dimension
 TPE_STARTUP = 20     # random trials before TPE models the cost
+CMA_START_STEP = 0.1  # CMA-ES's step (unit cube) about a given start
 
 
 @dataclass
@@ -251,30 +252,35 @@ def _differential_evolution(budget: _Budget, starts: list[np.ndarray],
 
 
 def _cma(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
-    """CMA-ES in the unit cube with bounds [0, 1] from its centre (step 0.3), restarted with a
+    """CMA-ES in the unit cube with bounds [0, 1]: first from the best given start with a
+    local step (``CMA_START_STEP``), then from the cube's centre (step 0.3), restarted with a
     doubled population (IPOP) while the budget lasts; each run stops at a step of 1e-3 (the
-    polish takes over from there)."""
+    polish takes over from there). The local run is what finds the bottom of Table 6.3's
+    0.125 Hz valley (Kp:Ki:Kd ~ 1.2:1:1, e_n falling slowly as the gains grow), which the runs
+    from the centre never reach and a Nelder-Mead polish from the start stops short of."""
     import cma
 
     n = budget.space.size
-    mean = np.full(n, 0.5)
-    if starts:  # evaluated, so that they are polished when they are the best
-        budget.many([budget.space.to_unit(s) for s in starts])
+    units = [budget.space.to_unit(s) for s in starts]
+    costs = budget.many(units) if units else []  # evaluated, so that they can be polished
+    runs = [(units[int(np.argmin(costs))], CMA_START_STEP, False)] if units else []
     rng = np.random.default_rng(seed)
     population = 4 + int(3 * math.log(n))
     converged = False
     while budget.left >= population:
+        mean, step, grow = runs.pop(0) if runs else (np.full(n, 0.5), 0.3, True)
         options = {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)),
                    "popsize": population, "maxfevals": budget.left, "verbose": -9,
                    "tolx": 1e-3}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            strategy = cma.CMAEvolutionStrategy(mean, 0.3, options)
+            strategy = cma.CMAEvolutionStrategy(mean, step, options)
             while not strategy.stop():
                 points = strategy.ask()
                 strategy.tell(points, budget.many(points))
         converged = converged or "maxfevals" not in strategy.stop()
-        mean, population = np.full(n, 0.5), 2 * population
+        if grow:
+            population *= 2
     return converged
 
 
