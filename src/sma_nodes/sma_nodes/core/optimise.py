@@ -41,7 +41,7 @@ TOLERANCE = 1e-4
 MAX_EVALUATIONS = 600  # nelder-mead: per start
 # the global methods: runs of the whole search, polish included (see the README's comparison)
 BUDGETS = {"nelder-mead": MAX_EVALUATIONS, "differential-evolution": 1500, "cma": 1500,
-           "tpe": 600}
+           "tpe": 1500}
 POLISH_SHARE = 0.4  # this share of a global method's budget goes to the polish
 POLISHED = 3        # basins polished: the best point's and the best of two other regions
 BASIN_APART = 0.2   # unit-cube distance between the points of different basins
@@ -209,7 +209,9 @@ class _Budget:
                apart: float = BASIN_APART) -> list[tuple[float, np.ndarray]]:
         """(cost, x) of the best point, then of the next best ones at least ``apart`` from
         every point picked (in the unit cube): up to ``count`` distinct basins, best first;
-        then each given start not in one of them (a start someone chose is always refined)."""
+        then each given start that is not one of those points: a start someone chose is always
+        refined itself, even next to a picked point (the study's J2 0.08 Hz optimum is on a
+        narrow ridge next to the thesis's gains, which a polish from a point 0.1 away misses)."""
         picked: list[tuple[float, np.ndarray, np.ndarray]] = []
         for cost, u, x in sorted(self.seen, key=lambda item: item[0]):
             if all(np.linalg.norm(u - p) >= apart for _, p, _ in picked):
@@ -220,7 +222,7 @@ class _Budget:
             u = self.space.to_unit(start)
             cost = next((c for c, v, _ in self.seen if np.allclose(v, u, rtol=0, atol=1e-9)),
                         None)
-            if cost is not None and all(np.linalg.norm(u - p) >= apart for _, p, _ in picked):
+            if cost is not None and all(np.linalg.norm(u - p) > 1e-9 for _, p, _ in picked):
                 picked.append((cost, u, start))
         return [(cost, x) for cost, _, x in picked]
 
