@@ -17,7 +17,7 @@ from sma_nodes.core.optimise import (
 )
 from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.simulate import RunCost
-from sma_nodes.core.study import bandwidth, run_study
+from sma_nodes.core.study import bandwidth, run_study, table_rows
 from sma_nodes.errors import ParameterError
 
 CONFIG = RunConfig(SquareWave(0.25, 2), Gains(0.0, 0.0, 0.0))
@@ -127,6 +127,26 @@ def test_global_methods_find_the_025_hz_j1_optimum_at_their_defaults(method):
     assert result.evaluations <= BUDGETS[method]
     e_n = RunCost(config, "j1", normalized=True)(Gains(*result.x))
     assert e_n <= 0.474423 * 1.01
+
+
+@pytest.mark.parametrize("method", GLOBAL_METHODS)
+@pytest.mark.parametrize(("cost", "frequency", "best"), [
+    ("j3", 0.125, 0.000455697),  # Kp 13.16, Ki 11.05, Kd 11.01: far out along a flat valley
+    ("j2", 0.08, 0.00357251),    # Kp 11.23, Ki 9.62, Kd 9.56: a narrow ridge by the thesis's
+])
+def test_global_methods_meet_the_hardest_study_rows(method, cost, frequency, best):
+    """Two rows of Tables 6.2-6.3 as `sma-rig study --method M --seed 1` runs them (the
+    thesis's gains given, default budget, the row's seed 1 + its index), each within 1 % of the
+    8-start Nelder-Mead study's e_n. They failed before: CMA-ES's runs from the cube's centre
+    never reached the J3 valley (+5.3 %), and TPE's polish skipped the thesis's start when it
+    had sampled near it (J2 0.08 Hz: +7.2 %)."""
+    index, row = next((k, r) for k, r in enumerate(table_rows())
+                      if (r.cost, r.frequency) == (cost, frequency))
+    config = RunConfig(SquareWave(frequency, 5), Gains(0.0, 0.0, 0.0))
+    result = optimise(RunCost(config, cost), PID_SPACE, [np.array(row.thesis_gains.vector())],
+                      method=method, seed=1 + index)  # the study optimises J itself
+    assert result.evaluations <= BUDGETS[method]
+    assert RunCost(config, cost, normalized=True)(result.x) <= best * 1.01
 
 
 @pytest.mark.parametrize("method, budget", [("simplex", None), ("cma", 0), ("tpe", 2.5)])
