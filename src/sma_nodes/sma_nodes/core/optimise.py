@@ -137,18 +137,25 @@ def polish(evaluate: Callable[[np.ndarray], float], space: SearchSpace, x: np.nd
     start, spent, converged = np.asarray(x, dtype=float), 0, False
     known = {tuple(space.clip(x)): cost}  # each simplex starts at a point already run
     runs = [0]
+    best = [cost, x]  # a simplex cut off by the budget can drop its best run (a reflection
+    # evaluated just before the expansion that would have exceeded it): keep it here
 
     def once(point: np.ndarray) -> float:
         key = tuple(point)
         if key in known:
             return known.pop(key)
         runs[0] += 1
-        return evaluate(point)
+        value = evaluate(point)
+        if value < best[0]:
+            best[:] = [value, np.array(point)]
+        return value
 
     while spent < max_evaluations:
         step = nelder_mead(once, space, x, max_evaluations - spent + 1)
         step.evaluations, runs[0] = runs[0], 0
         spent += step.evaluations
+        if best[0] < step.cost:
+            step.x, step.cost = best[1], best[0]
         improved = step.cost < cost - TOLERANCE * abs(cost)
         if step.cost < cost:
             x, cost = step.x, step.cost
