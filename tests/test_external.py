@@ -7,6 +7,7 @@ import ast
 import itertools
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -205,8 +206,10 @@ def test_a_contract_violation_names_the_sample_and_leaves_nothing_running(
     result = sma_rig("rig", "--controller", "external", "--namespace", namespace, *FAST,
                      "--bag", str(bag), "--json", "--timeout", "15", ok=False)
     one_line_error(result, message)
-    if fault == "twice":
-        assert "first outnumbered the samples at sample 5 (t = 0.100 s)" in result.stderr
+    if fault == "twice":  # the duplicated sample; later only if the controller was pre-empted
+        # between its two sends (then, seen from outside, the second answered the next sample)
+        named = re.search(r"first outnumbered the samples at sample (\d+) \(t = ", result.stderr)
+        assert named and 5 <= int(named.group(1)) <= 10, result.stderr
     stop(process)
     assert processes_under(namespace) == []
     report = json.loads(read_bag(bag, allow_truncated=True).metadata[
