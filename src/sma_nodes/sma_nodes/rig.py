@@ -215,6 +215,10 @@ class Rig:
                           *error.args[1:])
 
 
+RESEND_S = 5.0  # a service request of an idempotent verb unanswered this long is sent again
+IDEMPOTENT_VERBS = ("reset", "stop")
+
+
 class RigClient:
     """In-process node that sets the controller's parameters, resets and starts runs, and
     records them."""
@@ -289,11 +293,26 @@ class RigClient:
         client = self.services[(name, verb)]
         self.spin(client.service_is_ready, f"the {name} node's {verb} service",
                   self.rig.ready_timeout)
-        future = client.call_async(Trigger.Request())
         # until the first run is connected a node may still be starting (services are up
-        # before its constructor has finished): the start-up timeout applies
-        self.spin(future.done, f"the {name} node to answer {verb}", self.rig.ready_timeout)
-        response = future.result()
+        # before its constructor has finished): the start-up timeout applies. A request of an
+        # idempotent verb is sent again every RESEND_S: a client can see the service ready
+        # before the server has matched the client's response reader, and that response is
+        # then lost (seen under load: a reset never answered in 60 s)
+        futures = [client.call_async(Trigger.Request())]
+        deadline = time.monotonic() + self.rig.ready_timeout
+        while True:
+            left = deadline - time.monotonic()
+            wait = min(left, RESEND_S) if verb in IDEMPOTENT_VERBS else left
+            try:
+                self.spin(lambda: any(f.done() for f in futures),
+                          f"the {name} node to answer {verb}", max(wait, 0.0))
+                break
+            except PeerTimeout:
+                if time.monotonic() >= deadline or verb not in IDEMPOTENT_VERBS:
+                    raise PeerTimeout(f"timed out after {self.rig.ready_timeout:g} s waiting "
+                                      f"for the {name} node to answer {verb}") from None
+                futures.append(client.call_async(Trigger.Request()))
+        response = next(f for f in futures if f.done()).result()
         if not response.success:
             raise SmaError(f"{name} {verb} refused: {response.message}")
         return response.message
