@@ -201,15 +201,17 @@ def test_optimise_tunes_the_foreign_pid_to_the_in_process_optimum(foreign, names
 ])
 def test_a_contract_violation_names_the_sample_and_leaves_nothing_running(
         foreign, namespace, tmp_path, fault, message):
-    process = foreign(fault=fault, fault_sample=5)
+    # gains that keep the current off its limit around sample 5, so that every genuine answer
+    # differs from the one before it and the duplicate is named by its bit-equal repeat
+    process = foreign(fault=fault, fault_sample=5, **gains_parameters(Gains(0.05, 0.05, 0.0)))
     bag = tmp_path / "run"
     result = sma_rig("rig", "--controller", "external", "--namespace", namespace, *FAST,
                      "--bag", str(bag), "--json", "--timeout", "15", ok=False)
     one_line_error(result, message)
-    if fault == "twice":  # the duplicated sample; later only if the controller was pre-empted
-        # between its two sends (then, seen from outside, the second answered the next sample)
+    if fault == "twice":  # named from outside: the duplicated sample 5 when the controller's
+        # two sends came before the plant's next sample (nearly always); never an earlier one
         named = re.search(r"first outnumbered the samples at sample (\d+) \(t = ", result.stderr)
-        assert named and 5 <= int(named.group(1)) <= 10, result.stderr
+        assert named and int(named.group(1)) >= 5, result.stderr
     stop(process)
     assert processes_under(namespace) == []
     report = json.loads(read_bag(bag, allow_truncated=True).metadata[
