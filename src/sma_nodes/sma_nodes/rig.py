@@ -294,38 +294,42 @@ class RigClient:
         self.spin(client.service_is_ready, f"the {name} node's {verb} service",
                   self.rig.ready_timeout)
         # until the first run is connected a node may still be starting (services are up
-        # before its constructor has finished): the start-up timeout applies. A request of an
-        # idempotent verb is sent again every RESEND_S: a client can see the service ready
-        # before the server has matched the client's response reader, and that response is
-        # then lost (seen under load: a reset never answered in 60 s)
-        futures = [client.call_async(Trigger.Request())]
-        deadline = time.monotonic() + self.rig.ready_timeout
-        while True:
-            left = deadline - time.monotonic()
-            wait = min(left, RESEND_S) if verb in IDEMPOTENT_VERBS else left
-            try:
-                self.spin(lambda: any(f.done() for f in futures),
-                          f"the {name} node to answer {verb}", max(wait, 0.0))
-                break
-            except PeerTimeout:
-                if time.monotonic() >= deadline or verb not in IDEMPOTENT_VERBS:
-                    raise PeerTimeout(f"timed out after {self.rig.ready_timeout:g} s waiting "
-                                      f"for the {name} node to answer {verb}") from None
-                futures.append(client.call_async(Trigger.Request()))
-        response = next(f for f in futures if f.done()).result()
+        # before its constructor has finished): the start-up timeout applies
+        send = lambda: client.call_async(Trigger.Request())  # noqa: E731
+        response = self.answered(send, f"the {name} node to answer {verb}",
+                                 verb in IDEMPOTENT_VERBS)
         if not response.success:
             raise SmaError(f"{name} {verb} refused: {response.message}")
         return response.message
+
+    def answered(self, send, what: str, resend: bool):
+        """The result of the request ``send()`` makes. An idempotent request (``resend``) is
+        sent again every RESEND_S: a client can see a service ready before the server has
+        matched the client's response reader, and that response is then lost (seen: a reset
+        and a set_parameters never answered in 60 s). The start-up timeout applies."""
+        futures = [send()]
+        deadline = time.monotonic() + self.rig.ready_timeout
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                self.spin(lambda: any(f.done() for f in futures), what,
+                          max(min(left, RESEND_S) if resend else left, 0.0))
+                return next(f for f in futures if f.done()).result()
+            except PeerTimeout:
+                if time.monotonic() >= deadline or not resend:
+                    raise PeerTimeout(f"timed out after {self.rig.ready_timeout:g} s waiting "
+                                      f"for {what}") from None
+                futures.append(send())
 
     def set_controller(self, params: ControllerParams) -> None:
         """Set the controller node's parameters (any plug-in: its names from the schema)."""
         self.spin(lambda: self.parameters.services_are_ready(),
                   "the controller's parameter services", self.rig.ready_timeout)
         values = params.as_dict() if isinstance(params, ControllerParams) else vars(params)
-        future = self.parameters.set_parameters(
-            [Parameter(name, value=float(value)) for name, value in values.items()])
-        self.spin(future.done, "the controller to set its parameters", self.rig.ready_timeout)
-        for result in future.result().results:
+        request = [Parameter(name, value=float(value)) for name, value in values.items()]
+        answer = self.answered(lambda: self.parameters.set_parameters(request),
+                               "the controller to set its parameters", resend=True)
+        for result in answer.results:
             if not result.successful:
                 raise SmaError(f"controller refused the parameters {params}: {result.reason}")
 
