@@ -295,9 +295,8 @@ class RigClient:
                   self.rig.ready_timeout)
         # until the first run is connected a node may still be starting (services are up
         # before its constructor has finished): the start-up timeout applies
-        send = lambda: client.call_async(Trigger.Request())  # noqa: E731
-        response = self.answered(send, f"the {name} node to answer {verb}",
-                                 verb in IDEMPOTENT_VERBS)
+        response = self.answered(lambda: client.call_async(Trigger.Request()),
+                                 f"the {name} node to answer {verb}", verb in IDEMPOTENT_VERBS)
         if not response.success:
             raise SmaError(f"{name} {verb} refused: {response.message}")
         return response.message
