@@ -20,8 +20,11 @@ _domains = itertools.count((os.getpid() * 7) % 100)
 
 @pytest.fixture
 def domain(monkeypatch):
-    """A ROS domain of the test's own (inherited by the node processes it starts)."""
-    domain_id = 20 + next(_domains) % 200
+    """A ROS domain of the test's own (inherited by the node processes it starts), one of
+    1-101: the ids whose DDS ports all lie below Linux's ephemeral range (32768-60999). Above
+    101 a participant's discovery port can already be taken by some socket's ephemeral port,
+    and that participant then discovers nobody (seen: 'waiting for ... to appear' for 120 s)."""
+    domain_id = 1 + next(_domains) % 101
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     return domain_id
 
