@@ -301,6 +301,9 @@ from sma_nodes.bag import BagWriter
 from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
 config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346))
 writer = BagWriter(sys.argv[1], config, chunk_size=16 * 1024)
+if int(sys.argv[2]) < 0:  # before the first chunk: a header and nothing else
+    print(0, flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)
 written = [0]
 def sink(part):
     writer.write_chunk(part)
@@ -312,7 +315,7 @@ simulate(config, sink=sink, chunk_steps=97)
 """
 
 
-@pytest.mark.parametrize("kill_after", [3000, 12000])
+@pytest.mark.parametrize("kill_after", [-1, 3000, 12000])
 def test_killed_recorder_bag_is_recovered_losing_at_most_the_chunk_being_written(tmp_path,
                                                                                  kill_after):
     from mcap.reader import make_reader
@@ -343,6 +346,10 @@ def test_killed_recorder_bag_is_recovered_losing_at_most_the_chunk_being_written
         assert reader.message_count == count
     recovered = read_bag(fixed)
     assert not recovered.truncated
+    if not written:  # killed before its first chunk: a complete bag of no message
+        assert count == 0
+        one_line_error(sma_rig("evaluate", str(fixed), ok=False), "nothing to score")
+        return
     times = recovered.topic("contraction").times()
     assert times[0] == 0 and (np.diff(times) > 0).all()
     one_line_error(sma_rig("bag", "recover", str(bag), ok=False), "exists")

@@ -928,6 +928,9 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
     that each switch sample falls on its switch time."""
     bag = read_bag(path)
     record = bag.run_record()
+    if RECOVERED_METADATA in bag.metadata and not any(c.count() for c in bag.channels.values()):
+        raise BagError(f"{bag.path}: the recovered bag holds no message (its recorder died "
+                       "before it completed a chunk): nothing to score")
     target = bag.find(topics.REFERENCE, namespace, reference_topic)
     measured = bag.find(topics.CONTRACTION, namespace, contraction_topic)
     t_ref, r = target.times(), target.values()
