@@ -463,15 +463,16 @@ class RigClient:
             wall = time.perf_counter() - started
             finished_ok = True
         finally:
-            self.end_recording(finished_ok)
-            if writer is not None and started is None and scratch is None:
-                # failed before the run began: the empty bag made here goes too
-                writer.file_path.unlink(missing_ok=True)
-                (writer.folder / "metadata.yaml").unlink(missing_ok=True)
-                if not existed:
-                    remove_if_empty(writer.folder)
-            if scratch is not None:
-                shutil.rmtree(scratch, ignore_errors=True)
+            with lifetime.deferred():  # a signal meanwhile waits until the bag is finished
+                self.end_recording(finished_ok)
+                if writer is not None and started is None and scratch is None:
+                    # failed before the run began: the empty bag made here goes too
+                    writer.file_path.unlink(missing_ok=True)
+                    (writer.folder / "metadata.yaml").unlink(missing_ok=True)
+                    if not existed:
+                        remove_if_empty(writer.folder)
+                if scratch is not None:
+                    shutil.rmtree(scratch, ignore_errors=True)
         values = self.recorder.values
         trajectory = Trajectory(np.array(values[topics.CLOCK], dtype=np.int64),
                                 np.array(values[topics.REFERENCE]),
@@ -510,6 +511,7 @@ class RigClient:
         self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
 
     def drop_recorder(self) -> None:
+        self.recorder.close()  # the bag first, whatever becomes of the node
         self.executor.remove_node(self.recorder)
         self.recorder.destroy_node()
         self.recorder = None
