@@ -381,11 +381,13 @@ class RigClient:
 
     def end_recording(self, finished_ok: bool) -> None:
         """Finish the bag; after a failed run the recorder is dropped (a fresh one next time:
-        no message of this run can come late into the next bag)."""
-        if finished_ok:
-            self.recorder.close()
-        elif self.recorder is not None:
-            self.drop_recorder()  # finishes the bag (unless the disk is full)
+        no message of this run can come late into the next bag). A signal meanwhile waits
+        until the bag is finished (outside ``deferred`` it is raised on whatever line runs)."""
+        with lifetime.deferred():
+            if finished_ok:
+                self.recorder.close()
+            elif self.recorder is not None:
+                self.drop_recorder()  # finishes the bag (unless the disk is full)
 
     def run_realtime(self, params: ControllerParams, bag: str | Path) -> dict:
         """One realtime run (nodes in ``mode:=realtime``), recorded at receipt times to
@@ -463,7 +465,7 @@ class RigClient:
             wall = time.perf_counter() - started
             finished_ok = True
         finally:
-            with lifetime.deferred():  # a signal meanwhile waits until the bag is finished
+            with lifetime.deferred():  # a signal meanwhile waits until the clean-up is done
                 self.end_recording(finished_ok)
                 if writer is not None and started is None and scratch is None:
                     # failed before the run began: the empty bag made here goes too
