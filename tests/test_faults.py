@@ -69,6 +69,17 @@ def recovered(bag) -> str:
             "= in process")
 
 
+def complete(bag) -> str:
+    """A run that ended well despite the kill recorded all of itself: its finished bag scores
+    all its cycles as the same run in process does."""
+    assert not read_bag(bag).truncated
+    summary = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
+    assert summary["reference"]["cycles"] == 4, summary
+    alone = simulate(RunConfig(SquareWave(0.25, 4))).costs
+    assert summary["j1"] == pytest.approx(alone.j1, rel=1e-12), (summary, alone)
+    return "finished bag, 4 cycles scored = in process"
+
+
 def kill_during_a_run(work, victim: str, delay: float) -> str:
     bag = work / "bag"
     command = Command(work, "rig", *RUN, "--bag", str(bag))
@@ -97,6 +108,9 @@ def kill_during_a_run(work, victim: str, delay: float) -> str:
             return f"killed at {delay:.2f} s, nodes gone {took:.1f} s later, " + recovered(bag)
         status = command.wait(ENDS_WITHIN_S)
         took = time.monotonic() - killed
+        if status == 0:  # the kill came after the last step, while the nodes were stopping
+            assert not command.nodes()
+            return f"killed at {delay:.2f} s after the run's end: " + complete(bag)
         lines = command.error_lines()
         assert status == 2 and len(lines) == 1, (status, command.stderr())
         assert f"the {victim} node was killed by SIGKILL" in lines[0], lines
