@@ -53,6 +53,8 @@ def recovered(bag) -> str:
     a run of that many cycles in process (or says there is no whole cycle to score)."""
     if not list(bag.glob("*.mcap")):
         return "killed before the recorder wrote anything"
+    if (bag / "metadata.yaml").exists():  # written last: killed after the run, nodes stopping
+        return "bag finished before the kill: " + complete(bag)
     report = json.loads(sma_rig("bag", "recover", str(bag), "--json").stdout)
     fixed = Path(report["bag"])
     assert not read_bag(fixed).truncated
