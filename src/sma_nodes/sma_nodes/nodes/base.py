@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -47,6 +48,7 @@ def qos(profile: dict) -> QoSProfile:
 
 DATA_QOS = qos(topics.DATA_QOS)
 STATUS_QOS = qos(topics.STATUS_QOS)
+HOLD_BACK_S = 60.0  # a data sample that cannot be sent for this long ends the node's job
 
 
 def float64_of(raw: bytes) -> float:
@@ -96,6 +98,7 @@ class RigNode(Node):
         self.state = "idle"
         self.detail = ""
         self.extra: dict[str, Any] = {}  # e.g. the finished run's steps: in every status
+        self.stopping: rclpy.task.Future | None = None  # completed by SIGINT/SIGTERM (_main)
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
         self.add_on_set_parameters_callback(self._check_parameters)
         self._wake = self.create_timer(0.25, self._tick,
@@ -181,6 +184,37 @@ class RigNode(Node):
 
     def validate(self, values: dict) -> None:
         """Raise ParameterError if this combination of parameter values is invalid."""
+
+    # -- data
+
+    def publish_data(self, publisher, payload: bytes) -> None:
+        """Publish on a data topic (reliable, keep-all), held back while a subscriber is behind.
+
+        A Fast DDS writer whose history is full of samples a reader has not acknowledged
+        (10,000 samples here: a recorder starved of CPU falls that far behind in a long lockstep
+        run under load) blocks a write for its max_blocking_time (100 ms), then fails it unsent
+        and rclpy raises RuntimeError. The topic contract is to hold the publisher back rather
+        than lose or fail a sample, so the write is tried again until it goes: unless the node
+        is shutting down, a signal stops it (Interrupted) or nothing could be sent for
+        ``HOLD_BACK_S`` (a subscriber that takes nothing: SmaError naming the topic).
+        """
+        held = None
+        while True:
+            try:
+                publisher.publish(payload)
+                return
+            except RuntimeError:
+                if not self.context.ok():
+                    raise
+            if held is None:
+                held = time.monotonic()
+                self.warn_once("held back", f"{publisher.topic_name}: a subscriber is a whole "
+                               "history behind; publishing is held back until it catches up")
+            if self.stopping is not None and self.stopping.done():
+                raise Interrupted(f"stopped while {publisher.topic_name} was held back")
+            if time.monotonic() - held > HOLD_BACK_S:
+                raise SmaError(f"{publisher.topic_name}: no sample could be sent for "
+                               f"{HOLD_BACK_S:.0f} s: a subscriber takes none")
 
     # -- status and logging
 
@@ -286,6 +320,7 @@ def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
     label = node_class.__name__.removesuffix("Node").lower()
     try:
         node = node_class()
+        node.stopping = stop
         return body(node, stop) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

@@ -120,7 +120,7 @@ class ControllerNode(RigNode):
             if math.isfinite(reference) and math.isfinite(contraction):
                 current = self.controller.step(reference, contraction, t_ns)
             self.samples += 1
-            self.current_pub.publish(topics.float64_payload(current))
+            self.publish_data(self.current_pub, topics.float64_payload(current))
 
     def realtime_step(self) -> None:
         """Realtime: each contraction sample the plant sends is answered at once, with the
@@ -136,7 +136,7 @@ class ControllerNode(RigNode):
         self.contractions.append(contraction)
         # a steady clock: the sample intervals must not jump with the system time
         current = self.controller.step(reference, contraction, time.monotonic_ns())
-        self.current_pub.publish(topics.float64_payload(current))
+        self.publish_data(self.current_pub, topics.float64_payload(current))
 
 
 def main(args=None) -> int:

@@ -109,13 +109,13 @@ class ExciterNode(RigNode):
             t_ns = self.clock.popleft()
             self.references.popleft()
             self.contractions.popleft()
-            self.current_pub.publish(topics.float64_payload(
+            self.publish_data(self.current_pub, topics.float64_payload(
                 float(self.excitation.values(t_ns))))
 
     def realtime_step(self) -> None:
         if self.started is not None:
             t_ns = time.monotonic_ns() - self.started
-            self.current_pub.publish(topics.float64_payload(
+            self.publish_data(self.current_pub, topics.float64_payload(
                 float(self.excitation.values(t_ns))))
 
 

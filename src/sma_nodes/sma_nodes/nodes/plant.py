@@ -155,12 +155,12 @@ class PlantNode(RigNode):
     def publish_sample(self) -> None:
         t = int(self.t_ns[self.k])
         self.waiting_since = time.monotonic()
-        self.clock_pub.publish(topics.clock_payload(t))
+        self.publish_data(self.clock_pub, topics.clock_payload(t))
         self.publish_outputs()
 
     def publish_outputs(self) -> None:
-        self.contraction_pub.publish(topics.float64_payload(self.plant.contraction))
-        self.temperature_pub.publish(topics.float64_payload(self.plant.temperature))
+        self.publish_data(self.contraction_pub, topics.float64_payload(self.plant.contraction))
+        self.publish_data(self.temperature_pub, topics.float64_payload(self.plant.temperature))
 
     def on_current(self, raw: bytes) -> None:
         current = self.clean_current(float64_of(raw))

@@ -77,15 +77,15 @@ class ReferenceNode(RigNode):
             self.get_logger().error(self.detail)
             return
         if k == 0:
-            self.pub.publish(topics.float64_payload(float(self.r[0])))
+            self.publish_data(self.pub, topics.float64_payload(float(self.r[0])))
         if k + 1 < len(self.r):
-            self.pub.publish(topics.float64_payload(float(self.r[k + 1])))
+            self.publish_data(self.pub, topics.float64_payload(float(self.r[k + 1])))
         self.k = k + 1
 
     def realtime_step(self) -> None:
         if self.started is not None:
             t_ns = time.monotonic_ns() - self.started
-            self.pub.publish(topics.float64_payload(float(self.reference.values(t_ns))))
+            self.publish_data(self.pub, topics.float64_payload(float(self.reference.values(t_ns))))
 
 
 def main(args=None) -> int:

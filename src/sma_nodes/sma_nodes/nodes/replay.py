@@ -79,7 +79,7 @@ class ReplayNode(RigNode):
                 delay = began + (t_ns - first) * 1e-9 / rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-            self.pubs[index].publish(payload)
+            self.publish_data(self.pubs[index], payload)
             if count % 2000 == 0:
                 executor.spin_once(timeout_sec=0)
         for pub in self.pubs:  # reliable: exit only once every subscriber has everything
