@@ -45,9 +45,11 @@ class ControllerNode(RigNode):
                  if self.spec.uses_model else (None, None))
         self.controller = Controller(config.controller_from(values),
                                      config.limits_from(values), *model)
-        if self.mode == "realtime":  # load the compiled step now: a deadline must not wait
-            Controller(config.controller_from(values), config.limits_from(values),  # numba
-                       *model).step(1.0, 0.5, 0)
+        # load (or compile) the step now, before the node is up: neither a realtime deadline
+        # nor the plant's lockstep timeout (10 s by default) must wait for it at the first
+        # sample (a cold compile of the PID step took 56 s here under load; cached, 0.05 s)
+        Controller(config.controller_from(values), config.limits_from(values),
+                   *model).step(1.0, 0.5, 0)
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.current_pub = self.create_publisher(Float64, topics.CURRENT, DATA_QOS)
         self.references: deque[float] = deque()

@@ -46,8 +46,10 @@ class PlantNode(RigNode):
                      "before the run fails", *config.PEER_TIMEOUT_S)
         self.validate(self.current_values())
         self.mode = self.param("mode")
-        if self.mode == "realtime":  # load the compiled step now: a deadline must not wait
-            self.new_plant(self.current_values()).step(0.5, 1e-3)  # for numba
+        # load (or compile) the step now, before the node is up: neither a realtime deadline
+        # nor the controller's first answer must wait for it (a cold compile took ~1 min here
+        # under load; cached, ~0.1 s)
+        self.new_plant(self.current_values()).step(0.5, 1e-3)
         self.plant = self.new_plant(self.current_values())
         self.limits = config.limits_from(self.current_values())
         self.add_post_set_parameters_callback(
