@@ -19,9 +19,23 @@ from sma_nodes.core import Gains, RunConfig, SquareWave, Wire, simulate
 NAMESPACE = "/rig1"
 
 
+# what each node must see from its own side before the plant may start: (publishers,
+# subscriptions) -> endpoint count. A reliable, volatile reader that has not yet matched a
+# writer never gets the samples written before (so checking the plant's side alone lost step 0
+# under load: the plant saw every reader, the controller had not yet matched a writer and never
+# answered). `sma-rig rig --attach` waits for the same.
+PEERS = {"plant": ({"contraction": 2, "temperature": 1, "clock": 3}, {"current": 1}),
+         "controller": ({"current": 2}, {"reference": 1, "contraction": 1, "clock": 1}),
+         "reference": ({"reference": 2}, {"clock": 1}),
+         "recorder": ({}, {topic: 1 for topic in ("clock", "reference", "current",
+                                                  "contraction", "temperature")})}
+
+
 def start_hand_rig(ros, start_node, tmp_path, options, bag):
     """plant, controller, reference (from `sma-rig params`) and a recorder told only its path,
-    all under /rig1; returns the recorder, a status dict kept up to date, and start()."""
+    all under /rig1; returns the recorder, a status dict kept up to date, start() and
+    until(condition, timeout, what) (which fails at once, with the node logs, if the plant's
+    run fails)."""
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
@@ -30,35 +44,47 @@ def start_hand_rig(ros, start_node, tmp_path, options, bag):
     context, executor = ros
     params = tmp_path / "rig.yaml"
     sma_rig("params", *options, "--out", str(params))
-    for name in ("plant", "controller", "reference"):
-        start_node(name, namespace=NAMESPACE, params_file=params)
-    recorder = start_node("recorder", {"path": str(bag)}, namespace=NAMESPACE)
+    nodes = {name: start_node(name, namespace=NAMESPACE, params_file=params)
+             for name in ("plant", "controller", "reference")}
+    recorder = nodes["recorder"] = start_node("recorder", {"path": str(bag)},
+                                              namespace=NAMESPACE)
     node = rclpy_node(context)
     status: dict[str, dict] = {}
-    for name in ("plant", "recorder"):
+    for name in PEERS:
         node.create_subscription(String, f"{NAMESPACE}/{name}/status",
                                  lambda m, name=name: status.__setitem__(name, json.loads(m.data)),
                                  STATUS_QOS)
     executor.add_node(node)
 
     def ready() -> bool:
-        plant, rec = status.get("plant"), status.get("recorder")
-        if not plant or not rec:
-            return False
-        subscribers = {t.split("/")[-1]: n for t, n in plant["publishers"].items()}
-        return (all(n >= 1 for n in rec["subscriptions"].values())
-                and subscribers.get("clock", 0) >= 3 and subscribers.get("contraction", 0) >= 2
-                and all(n >= 1 for n in plant["subscriptions"].values()))
+        for name, wanted in PEERS.items():
+            if name not in status:
+                return False
+            for side, need in zip(("publishers", "subscriptions"), wanted, strict=True):
+                seen = {topic.split("/")[-1]: n for topic, n in status[name][side].items()}
+                if any(seen.get(topic, 0) < n for topic, n in need.items()):
+                    return False
+        return True
+
+    def until(condition, timeout: float, what: str) -> None:
+        def check() -> bool:
+            plant = status.get("plant", {})
+            if plant.get("state") == "failed":
+                logs = "\n".join(f"{name}: {n.text()}" for name, n in nodes.items())
+                raise AssertionError(f"the run failed: {plant['detail']}\n{logs}")
+            return condition()
+
+        spin_until(executor, check, timeout, what)
 
     def start() -> None:
-        spin_until(executor, ready, 120, "the hand-started rig to connect")
+        until(ready, 120, "every hand-started node to see its peers")
         client = node.create_client(Trigger, f"{NAMESPACE}/plant/start")
         spin_until(executor, client.service_is_ready, 60, "the plant's start service")
         future = client.call_async(Trigger.Request())
         spin_until(executor, future.done, 60, "the plant to start")
         assert future.result().success
 
-    return recorder, status, start
+    return recorder, status, start, until
 
 
 def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, start_node,
@@ -68,11 +94,10 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
                "--kp", "2.5", "--ki", "0.3", "--kd", "0.9"]
     config = RunConfig(SquareWave(0.5, 1), Gains(2.5, 0.3, 0.9), wire=Wire(latent_heat=0.05))
     bag = tmp_path / "run1"
-    recorder, status, start = start_hand_rig(ros, start_node, tmp_path, options, bag)
+    recorder, status, start, until = start_hand_rig(ros, start_node, tmp_path, options, bag)
     start()
     samples = simulate(config).steps + 1
-    spin_until(executor, lambda: status.get("plant", {}).get("state") == "done", 300,
-               "the run to finish")
+    until(lambda: status.get("plant", {}).get("state") == "done", 180, "the run to finish")
     spin_until(executor, lambda: status["recorder"]["messages"]["current"] == samples
                and status["recorder"]["messages"]["contraction"] == samples
                and status["recorder"]["run_record"], 120, "the recorder to record everything")
@@ -105,10 +130,9 @@ def test_a_recorder_killed_mid_run_leaves_a_bag_that_recover_rebuilds(ros, start
                                                                       tmp_path):
     """SIGKILL (no chance to finish): `evaluate` names `bag recover`, which rebuilds a complete
     bag holding all but at most the chunk that was being filled (64 KiB, ~1,525 messages)."""
-    _context, executor = ros
     bag = tmp_path / "killed"
     options = ["--frequency", "0.25", "--cycles", "4"]
-    recorder, status, start = start_hand_rig(ros, start_node, tmp_path, options, bag)
+    recorder, status, start, until = start_hand_rig(ros, start_node, tmp_path, options, bag)
     start()
     seen = [0]
 
@@ -116,7 +140,7 @@ def test_a_recorder_killed_mid_run_leaves_a_bag_that_recover_rebuilds(ros, start
         seen[0] = sum(status["recorder"]["messages"].values())
         return seen[0] >= 12_000
 
-    spin_until(executor, recorded_enough, 300, "the recorder to record 12,000 messages")
+    until(recorded_enough, 180, "the recorder to record 12,000 messages")
     recorder.stop(signal.SIGKILL, 30)
     one_line_error(sma_rig("evaluate", str(bag), ok=False), "sma-rig bag recover")
     report = json.loads(sma_rig("bag", "recover", str(bag), "--json").stdout)
