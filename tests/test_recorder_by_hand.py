@@ -21,9 +21,9 @@ NAMESPACE = "/rig1"
 
 # what each node must see from its own side before the plant may start: (publishers,
 # subscriptions) -> endpoint count. A reliable, volatile reader that has not yet matched a
-# writer never gets the samples written before (so checking the plant's side alone lost step 0
-# under load: the plant saw every reader, the controller had not yet matched a writer and never
-# answered). `sma-rig rig --attach` waits for the same.
+# writer never gets the samples written before (checking the plant's side alone, step 0 went
+# unanswered once under load: the plant saw every reader, the controller never answered; the
+# likely cause, not forced on purpose). `sma-rig rig --attach` waits for the same.
 PEERS = {"plant": ({"contraction": 2, "temperature": 1, "clock": 3}, {"current": 1}),
          "controller": ({"current": 2}, {"reference": 1, "contraction": 1, "clock": 1}),
          "reference": ({"reference": 2}, {"clock": 1}),
