@@ -15,18 +15,17 @@ from ros_harness import spin_until
 
 from sma_nodes.bag import read_bag
 from sma_nodes.core import Gains, RunConfig, SquareWave, Wire, simulate
+from sma_nodes.rig import PEERS as RIG_PEERS
+from sma_nodes.rig import sees_peers
 
 NAMESPACE = "/rig1"
 
 
-# what each node must see from its own side before the plant may start: (publishers,
-# subscriptions) -> endpoint count. A reliable, volatile reader that has not yet matched a
-# writer never gets the samples written before (checking the plant's side alone, step 0 went
-# unanswered once under load: the plant saw every reader, the controller never answered; the
-# likely cause, not forced on purpose). `sma-rig rig --attach` waits for the same.
-PEERS = {"plant": ({"contraction": 2, "temperature": 1, "clock": 3}, {"current": 1}),
-         "controller": ({"current": 2}, {"reference": 1, "contraction": 1, "clock": 1}),
-         "reference": ({"reference": 2}, {"clock": 1}),
+# what each node must see from its own side before the plant may start: the rig's table (what
+# `sma-rig rig --attach` waits for) and the recorder's five subscriptions. Checking the plant's
+# side alone, step 0 went unanswered once under load: the plant saw every reader, the controller
+# never answered (the likely cause, not forced on purpose).
+PEERS = {**RIG_PEERS,
          "recorder": ({}, {topic: 1 for topic in ("clock", "reference", "current",
                                                   "contraction", "temperature")})}
 
@@ -57,14 +56,7 @@ def start_hand_rig(ros, start_node, tmp_path, options, bag):
     executor.add_node(node)
 
     def ready() -> bool:
-        for name, wanted in PEERS.items():
-            if name not in status:
-                return False
-            for side, need in zip(("publishers", "subscriptions"), wanted, strict=True):
-                seen = {topic.split("/")[-1]: n for topic, n in status[name][side].items()}
-                if any(seen.get(topic, 0) < n for topic, n in need.items()):
-                    return False
-        return True
+        return all(sees_peers(status.get(name), need) for name, need in PEERS.items())
 
     def until(condition, timeout: float, what: str) -> None:
         def check() -> bool:

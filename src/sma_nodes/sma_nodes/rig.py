@@ -215,6 +215,29 @@ class Rig:
                           *error.args[1:])
 
 
+# Per node of the rig: (publishers, subscriptions) -> the endpoint count it must see from its
+# own side before a run starts. A reliable, volatile reader not yet matched to its writer never
+# gets the samples written before the match, so step 0 could be lost otherwise. Topics are keyed
+# by their last name segment ("clock" for /clock, which realtime runs do not have).
+PEERS = {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
+                   {topics.CURRENT: 1}),
+         "controller": ({topics.CURRENT: 2},
+                        {topics.REFERENCE: 1, topics.CONTRACTION: 1, "clock": 1}),
+         "reference": ({topics.REFERENCE: 2}, {"clock": 1})}
+
+
+def sees_peers(status: dict | None, need: tuple[dict, dict]) -> bool:
+    """Whether a node's status (its endpoint counts per topic) shows at least the
+    (publishers, subscriptions) counts of ``need``; False while it has reported none."""
+    if status is None:
+        return False
+    for side, wanted in zip(("publishers", "subscriptions"), need, strict=True):
+        counts = {topic.rstrip("/").split("/")[-1]: n for topic, n in status[side].items()}
+        if any(counts.get(topic, 0) < n for topic, n in wanted.items()):
+            return False
+    return True
+
+
 RESEND_S = 5.0  # a service request of an idempotent verb unanswered this long is sent again
 IDEMPOTENT_VERBS = ("reset", "stop")
 
@@ -334,11 +357,7 @@ class RigClient:
 
     def peers(self) -> dict:
         """Per node: (publishers, subscriptions) -> the endpoint count each must see."""
-        return {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
-                          {topics.CURRENT: 1}),
-                "controller": ({topics.CURRENT: 2}, {topics.REFERENCE: 1,
-                                                    topics.CONTRACTION: 1, "clock": 1}),
-                "reference": ({topics.REFERENCE: 2}, {"clock": 1})}
+        return PEERS
 
     def connected(self) -> bool:
         """Every node (and the recorder) sees every peer it needs, from its own side."""
@@ -346,15 +365,8 @@ class RigClient:
         if self.rig.mode != "lockstep":  # no /clock
             need = {name: tuple({topic: n for topic, n in side.items() if topic != "clock"}
                                 for side in sides) for name, sides in need.items()}
-        for name, (publishers, subscriptions) in need.items():
-            status = self.status.get(name)
-            if status is None:
-                return False
-            for side, wanted in (("publishers", publishers), ("subscriptions", subscriptions)):
-                counts = {topic.rstrip("/").split("/")[-1]: n
-                          for topic, n in status[side].items()}
-                if any(counts.get(topic, 0) < n for topic, n in wanted.items()):
-                    return False
+        if not all(sees_peers(self.status.get(name), sides) for name, sides in need.items()):
+            return False
         return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
                    if not s.topic_name.startswith("/parameter_events")
                    and (self.rig.mode == "lockstep" or s.topic_name != self.rig.clock_topic))
