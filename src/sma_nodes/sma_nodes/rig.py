@@ -328,15 +328,19 @@ class RigClient:
         """The result of the request ``send()`` makes. An idempotent request (``resend``) is
         sent again every RESEND_S: a client can see a service ready before the server has
         matched the client's response reader, and that response is then lost (seen: a reset
-        and a set_parameters never answered in 60 s). The start-up timeout applies."""
+        and a set_parameters never answered in 60 s). Only the answer to the last request sent
+        counts: a service serves one client's requests in the order sent, so that answer means
+        no earlier copy is still on its way (a late answer to an earlier copy, taken as the
+        answer, would let a run start with a copied reset still to come, which then clears
+        the controller's half-received step 0). The start-up timeout applies."""
         futures = [send()]
         deadline = time.monotonic() + self.rig.ready_timeout
         while True:
             left = deadline - time.monotonic()
             try:
-                self.spin(lambda: any(f.done() for f in futures), what,
+                self.spin(lambda: futures[-1].done(), what,
                           max(min(left, RESEND_S) if resend else left, 0.0))
-                return next(f for f in futures if f.done()).result()
+                return futures[-1].result()
             except PeerTimeout:
                 if time.monotonic() >= deadline or not resend:
                     raise PeerTimeout(f"timed out after {self.rig.ready_timeout:g} s waiting "

@@ -1,0 +1,55 @@
+"""A resent request counts only once its last copy is answered: a late answer to an earlier copy
+would let a run start while a copied reset is still on its way to the controller, which then
+clears the controller's half-received step 0 (the run stalls) or its state mid-run (a silently
+different result; both seen when a reset was served after the plant's start)."""
+
+from types import SimpleNamespace
+
+import pytest
+from rclpy.task import Future
+
+from sma_nodes.errors import PeerTimeout
+from sma_nodes.rig import RigClient
+
+
+def test_a_resent_request_waits_for_the_answer_to_its_last_copy():
+    sent: list[Future] = []
+
+    def send() -> Future:
+        sent.append(Future())
+        return sent[-1]
+
+    def spin(until, what, timeout):
+        """One wait of the client, which ends as soon as ``until()`` holds: the first copy's
+        answer comes late, only once a second copy has been sent (a lost, then repaired,
+        answer); the service then answers every copy in the order sent."""
+        if len(sent) >= 2:
+            for k, future in enumerate(sent):
+                if not future.done():
+                    future.set_result(f"answer to copy {k + 1}")
+                    if until():
+                        return
+        if not until():
+            raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
+
+    client = SimpleNamespace(spin=spin, rig=SimpleNamespace(ready_timeout=60.0))
+    result = RigClient.answered(client, send, "the controller to answer reset", resend=True)
+    assert len(sent) == 2 and all(f.done() for f in sent)  # no copy still to be served
+    assert result == "answer to copy 2"
+
+
+def test_a_request_not_resent_is_sent_once():
+    sent: list[Future] = []
+
+    def send() -> Future:
+        sent.append(Future())
+        return sent[-1]
+
+    def spin(until, what, timeout):
+        raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
+
+    client = SimpleNamespace(spin=spin, rig=SimpleNamespace(ready_timeout=1.0))
+    with pytest.raises(PeerTimeout, match=r"^timed out after 1 s waiting for the plant to "
+                                          r"answer start$"):
+        RigClient.answered(client, send, "the plant to answer start", resend=False)
+    assert len(sent) == 1
