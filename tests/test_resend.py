@@ -12,12 +12,19 @@ from sma_nodes.errors import PeerTimeout
 from sma_nodes.rig import RigClient
 
 
-def test_a_resent_request_waits_for_the_answer_to_its_last_copy():
+def copies():
+    """The copies a request sends (one Future each, as ``call_async`` gives) and its send()."""
     sent: list[Future] = []
 
     def send() -> Future:
         sent.append(Future())
         return sent[-1]
+
+    return sent, send
+
+
+def test_a_resent_request_waits_for_the_answer_to_its_last_copy():
+    sent, send = copies()
 
     def spin(until, what, timeout):
         """One wait of the client, which ends as soon as ``until()`` holds: the first copy's
@@ -39,11 +46,7 @@ def test_a_resent_request_waits_for_the_answer_to_its_last_copy():
 
 
 def test_a_request_not_resent_is_sent_once():
-    sent: list[Future] = []
-
-    def send() -> Future:
-        sent.append(Future())
-        return sent[-1]
+    sent, send = copies()
 
     def spin(until, what, timeout):
         raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
