@@ -1,6 +1,12 @@
 """The optimiser's two backends agree; a journal resumes; the optimiser node drives a rig."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 from ros_harness import spin_until
@@ -12,6 +18,15 @@ from sma_nodes.optimiser import OptimiseSettings, run_optimisation
 
 CONFIG = RunConfig(SquareWave(0.5, 1), Gains(0.0, 0.0, 0.0))
 THESIS = (1.1477, 0.4265, 1.346)
+LONG_LEASE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="long_lease" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseDuration><sec>600</sec></leaseDuration>
+    </discovery_config></builtin></rtps>
+  </participant>
+</profiles>
+"""
 
 
 def test_graph_and_inproc_backends_give_the_same_optimum(domain, tmp_path):
@@ -68,7 +83,9 @@ def test_an_interrupted_global_search_resumes_from_its_journal(tmp_path, method)
         run_optimisation(CONFIG, other)
 
 
-def test_optimiser_node_drives_a_rig_started_separately(ros, start_node):
+def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, tmp_path):
+    """... and exits only once its result is acknowledged: a foreign subscriber stopped
+    (SIGSTOP) before the result keeps it waiting, and gets the result when it goes on."""
     from rclpy.node import Node
     from std_msgs.msg import String
 
@@ -77,22 +94,50 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node):
     context, executor = ros
     run = {"frequency": 0.5, "cycles": 1}
     namespace = "/lab_rig"
-    start_node("plant", run, namespace=namespace)
-    start_node("controller", {"use_sim_time": True}, namespace=namespace)
-    start_node("reference", {**run, "use_sim_time": True}, namespace=namespace)
-    optimiser = start_node("optimiser", {**run, "backend": "graph", "rig_namespace": namespace,
-                                         "starts": 1, "start": list(THESIS),
-                                         "max_evaluations": 6, "bag_dir": "/tmp/sma_opt_test"},
-                           namespace=namespace)
-    node = Node("probe", context=context)
-    executor.add_node(node)
-    results, progress = [], []
-    node.create_subscription(String, f"{namespace}/optimiser/result",
-                             lambda m: results.append(json.loads(m.data)), STATUS_QOS)
-    node.create_subscription(String, f"{namespace}/optimiser/progress",
-                             lambda m: progress.append(json.loads(m.data)), STATUS_QOS)
-    spin_until(executor, lambda: results, timeout=300, what="the optimiser's result")
-    assert optimiser.process.wait(timeout=30) == 0
+    topics = [f"{namespace}/optimiser/progress", f"{namespace}/optimiser/result"]
+    heard = tmp_path / "listener.out"
+    # a stopped process sends no discovery announcements, and a participant is dropped when its
+    # lease (Fast DDS: 20 s) runs out: the listener's is made longer than the whole test
+    lease = tmp_path / "lease.xml"
+    lease.write_text(LONG_LEASE)
+    with open(heard, "wb") as out:
+        listener = subprocess.Popen([sys.executable, Path(__file__).with_name(
+            "latched_listener.py"), *topics], stdout=out, stdin=subprocess.DEVNULL,
+            env={**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)})
+    try:
+        start_node("plant", run, namespace=namespace)
+        start_node("controller", {"use_sim_time": True}, namespace=namespace)
+        start_node("reference", {**run, "use_sim_time": True}, namespace=namespace)
+        optimiser = start_node("optimiser", {**run, "backend": "graph",
+                                             "rig_namespace": namespace, "starts": 1,
+                                             "start": list(THESIS), "max_evaluations": 6,
+                                             "bag_dir": str(tmp_path / "bags")},
+                               namespace=namespace)
+        node = Node("probe", context=context)
+        executor.add_node(node)
+        results, progress = [], []
+        node.create_subscription(String, topics[1],
+                                 lambda m: results.append(json.loads(m.data)), STATUS_QOS)
+        node.create_subscription(String, topics[0],
+                                 lambda m: progress.append(json.loads(m.data)), STATUS_QOS)
+        spin_until(executor, lambda: f"matched {topics[1]}" in heard.read_text()
+                   and f"\n{topics[0]} " in heard.read_text(), timeout=240,
+                   what="the listener's first progress")
+        os.kill(listener.pid, signal.SIGSTOP)
+        spin_until(executor, lambda: results, timeout=240, what="the optimiser's result")
+        deadline = time.monotonic() + 3.0  # it waits up to DELIVER_S (10 s) for the listener
+        while time.monotonic() < deadline and optimiser.process.poll() is None:
+            time.sleep(0.05)
+        assert optimiser.process.poll() is None, "exited with its result unacknowledged"
+        os.kill(listener.pid, signal.SIGCONT)
+        assert optimiser.process.wait(timeout=30) == 0
+        assert "not acknowledged" not in optimiser.text()
+        lines = heard.read_text().splitlines()
+        assert [json.loads(line.split(" ", 1)[1]) for line in lines
+                if line.startswith(f"{topics[1]} ")] == results
+    finally:
+        listener.kill()
+        listener.wait(timeout=30)
     local = run_optimisation(CONFIG, OptimiseSettings(cost="j1", starts=1, given=[THESIS],
                                                       max_evaluations=6, workers=1))
     assert results[0]["controller"] == "pid"

@@ -20,6 +20,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -49,6 +50,7 @@ def qos(profile: dict) -> QoSProfile:
 DATA_QOS = qos(topics.DATA_QOS)
 STATUS_QOS = qos(topics.STATUS_QOS)
 HOLD_BACK_S = 60.0  # a data sample that cannot be sent for this long ends the node's job
+DELIVER_S = 10.0  # a node that did its job waits this long at most for its last samples' acks
 
 
 def float64_of(raw: bytes) -> float:
@@ -216,6 +218,23 @@ class RigNode(Node):
                 raise SmaError(f"{publisher.topic_name}: no sample could be sent for "
                                f"{HOLD_BACK_S:.0f} s: a subscriber takes none")
 
+    def deliver(self, timeout_s: float = DELIVER_S) -> list[str]:
+        """Wait until every matched reliable subscriber has acknowledged all this node has
+        published, at most ``timeout_s`` in all; return the topics still unacknowledged.
+
+        A node that exits right after publishing (the optimiser's latched result) takes its
+        writer with it: a sample that had not yet reached a reader is then never repaired.
+        Measured here beside two busy loops: 3 of 30 such last samples never arrived at a
+        matched subscriber; 0 of 30 after waiting for their acknowledgement.
+        """
+        deadline = time.monotonic() + timeout_s
+        late = []
+        for publisher in self.publishers:
+            left = max(0.0, deadline - time.monotonic())
+            if not publisher.wait_for_all_acked(Duration(seconds=left)):
+                late.append(publisher.topic_name)
+        return late
+
     # -- status and logging
 
     def warn_once(self, kind: str, message: str) -> None:
@@ -362,5 +381,17 @@ def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -
 def run_task(node_class: Callable[..., RigNode],
              task: Callable[[RigNode, rclpy.task.Future], int | None],
              args: Sequence[str] | None = None) -> int:
-    """``main()`` of a node that does one job and exits (``task`` checks ``stop``)."""
-    return _main(node_class, args, task)
+    """``main()`` of a node that does one job and exits (``task`` checks ``stop``); before it
+    exits, what it published is delivered (``RigNode.deliver``) or a warning names the topics."""
+
+    def body(node: RigNode, stop: rclpy.task.Future) -> int | None:
+        status = task(node, stop)
+        if stop.done():  # a signal: exit now
+            return status
+        late = node.deliver()
+        if late:
+            node.get_logger().warning(f"not acknowledged within {DELIVER_S:.0f} s by every "
+                                      f"subscriber: {', '.join(late)}")
+        return status
+
+    return _main(node_class, args, body)
