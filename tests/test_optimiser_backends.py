@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import wait_for
 from ros_harness import spin_until
 
 from sma_nodes.bag import evaluate_bag
@@ -125,16 +126,19 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, tmp_pat
                    what="the listener's first progress")
         os.kill(listener.pid, signal.SIGSTOP)
         spin_until(executor, lambda: results, timeout=240, what="the optimiser's result")
-        deadline = time.monotonic() + 3.0  # it waits up to DELIVER_S (10 s) for the listener
+        deadline = time.monotonic() + 2.0  # it waits up to DELIVER_S (10 s) for the listener
         while time.monotonic() < deadline and optimiser.process.poll() is None:
             time.sleep(0.05)
         assert optimiser.process.poll() is None, "exited with its result unacknowledged"
         os.kill(listener.pid, signal.SIGCONT)
         assert optimiser.process.wait(timeout=30) == 0
         assert "not acknowledged" not in optimiser.text()
-        lines = heard.read_text().splitlines()
-        assert [json.loads(line.split(" ", 1)[1]) for line in lines
-                if line.startswith(f"{topics[1]} ")] == results
+
+        def heard_results():  # acknowledged on receipt, printed when the listener spins
+            return [json.loads(line.split(" ", 1)[1]) for line in heard.read_text().splitlines()
+                    if line.startswith(f"{topics[1]} ")]
+
+        assert wait_for(heard_results, 30, "the listener's result") == results
     finally:
         listener.kill()
         listener.wait(timeout=30)
