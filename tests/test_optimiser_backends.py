@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -125,10 +124,8 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, tmp_pat
                    and f"\n{topics[0]} " in heard.read_text(), timeout=240,
                    what="the listener's first progress")
         os.kill(listener.pid, signal.SIGSTOP)
-        spin_until(executor, lambda: results, timeout=240, what="the optimiser's result")
-        deadline = time.monotonic() + 2.0  # it waits up to DELIVER_S (10 s) for the listener
-        while time.monotonic() < deadline and optimiser.process.poll() is None:
-            time.sleep(0.05)
+        spin_until(executor, lambda: results and "waiting up to" in optimiser.text(),
+                   timeout=240, what="the optimiser's result and its wait for the listener")
         assert optimiser.process.poll() is None, "exited with its result unacknowledged"
         os.kill(listener.pid, signal.SIGCONT)
         assert optimiser.process.wait(timeout=30) == 0

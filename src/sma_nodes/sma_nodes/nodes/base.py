@@ -50,7 +50,7 @@ def qos(profile: dict) -> QoSProfile:
 DATA_QOS = qos(topics.DATA_QOS)
 STATUS_QOS = qos(topics.STATUS_QOS)
 HOLD_BACK_S = 60.0  # a data sample that cannot be sent for this long ends the node's job
-DELIVER_S = 10.0  # a node that did its job waits this long at most for its last samples' acks
+DELIVER_S = 30.0  # a node that did its job waits this long at most for its last samples' acks
 
 
 def float64_of(raw: bytes) -> float:
@@ -219,21 +219,25 @@ class RigNode(Node):
                                f"{HOLD_BACK_S:.0f} s: a subscriber takes none")
 
     def deliver(self, timeout_s: float = DELIVER_S) -> list[str]:
-        """Wait until every matched reliable subscriber has acknowledged all this node has
-        published, at most ``timeout_s`` in all; return the topics still unacknowledged.
+        """Wait until every matched reliable subscriber has acknowledged all that each
+        publisher of this node has published, at most ``timeout_s`` in all and only until a
+        signal; return the topics still unacknowledged.
 
         A node that exits right after publishing (the optimiser's latched result) takes its
         writer with it: a sample that had not yet reached a reader is then never repaired.
         Measured here beside two busy loops: 3 of 30 such last samples never arrived at a
-        matched subscriber; 0 of 30 after waiting for their acknowledgement.
+        matched subscriber; 0 of 30 after waiting for their acknowledgement. The wait is in
+        slices, so that the Python signal handlers run in between.
         """
         deadline = time.monotonic() + timeout_s
-        late = []
-        for publisher in self.publishers:
-            left = max(0.0, deadline - time.monotonic())
-            if not publisher.wait_for_all_acked(Duration(seconds=left)):
-                late.append(publisher.topic_name)
-        return late
+        late = [p for p in self.publishers if not p.wait_for_all_acked(Duration(seconds=0))]
+        if late:
+            self.get_logger().info(f"waiting up to {timeout_s:.0f} s for every subscriber to "
+                                   f"acknowledge {', '.join(p.topic_name for p in late)}")
+        while late and time.monotonic() < deadline and not (
+                self.stopping is not None and self.stopping.done()):
+            late = [p for p in late if not p.wait_for_all_acked(Duration(seconds=0.2))]
+        return [p.topic_name for p in late]
 
     # -- status and logging
 
@@ -386,9 +390,9 @@ def run_task(node_class: Callable[..., RigNode],
 
     def body(node: RigNode, stop: rclpy.task.Future) -> int | None:
         status = task(node, stop)
-        if stop.done():  # a signal: exit now
-            return status
-        late = node.deliver()
+        late = [] if stop.done() else node.deliver()
+        if stop.done():  # a signal: 130 / 143, as every command
+            return 128 + stop.result()
         if late:
             node.get_logger().warning(f"not acknowledged within {DELIVER_S:.0f} s by every "
                                       f"subscriber: {', '.join(late)}")

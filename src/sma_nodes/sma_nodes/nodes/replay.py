@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
@@ -82,10 +81,13 @@ class ReplayNode(RigNode):
             self.publish_data(self.pubs[index], payload)
             if count % 2000 == 0:
                 executor.spin_once(timeout_sec=0)
-        for pub in self.pubs:  # reliable: exit only once every subscriber has everything
-            if not pub.wait_for_all_acked(Duration(seconds=self.param("timeout"))):
-                raise SmaError(f"subscribers of {pub.topic_name} did not acknowledge every "
-                               f"message within {self.param('timeout')} s")
+        # reliable: done only once every subscriber has everything
+        late = set(self.deliver(self.param("timeout"))) & {p.topic_name for p in self.pubs}
+        if stop.done():
+            return len(self.payloads)
+        if late:
+            raise SmaError(f"subscribers of {', '.join(sorted(late))} did not acknowledge every "
+                           f"message within {self.param('timeout')} s")
         self.set_state("done", f"replayed {len(self.payloads)} messages")
         return len(self.payloads)
 
