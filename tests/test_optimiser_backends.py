@@ -83,7 +83,44 @@ def test_an_interrupted_global_search_resumes_from_its_journal(tmp_path, method)
         run_optimisation(CONFIG, other)
 
 
-def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, tmp_path):
+@pytest.fixture
+def listener(domain, tmp_path):
+    """Start ``tests/latched_listener.py`` (a foreign subscriber, plain rclpy) on some topics:
+    returns its process and the file it prints to; killed at the end, even when stopped."""
+    started = []
+    # a stopped process sends no discovery announcements, and a participant is dropped when its
+    # lease (Fast DDS: 20 s) runs out: the listener's is made longer than the whole test
+    lease = tmp_path / "lease.xml"
+    lease.write_text(LONG_LEASE)
+
+    def start(*topics: str):
+        heard = tmp_path / f"listener_{len(started)}.out"
+        with open(heard, "wb") as out:
+            started.append(subprocess.Popen(
+                [sys.executable, Path(__file__).with_name("latched_listener.py"), *topics],
+                stdout=out, stdin=subprocess.DEVNULL,
+                env={**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)}))
+        return started[-1], heard
+
+    yield start
+    for process in started:
+        process.kill()
+        process.wait(timeout=30)
+
+
+def heard_on(heard: Path, topic: str) -> list:
+    """The messages (JSON) the listener printed for ``topic``."""
+    return [json.loads(line.split(" ", 1)[1]) for line in heard.read_text().splitlines()
+            if line.startswith(f"{topic} ")]
+
+
+def stop_once_it_hears(process, heard: Path, topics: list[str], wait) -> None:
+    """SIGSTOP the listener once it has seen the result's publisher and a progress message."""
+    wait(lambda: f"matched {topics[1]}" in heard.read_text() and heard_on(heard, topics[0]))
+    os.kill(process.pid, signal.SIGSTOP)
+
+
+def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, listener, tmp_path):
     """... and exits only once its result is acknowledged: a foreign subscriber stopped
     (SIGSTOP) before the result keeps it waiting, and gets the result when it goes on."""
     from rclpy.node import Node
@@ -95,53 +132,49 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, tmp_pat
     run = {"frequency": 0.5, "cycles": 1}
     namespace = "/lab_rig"
     topics = [f"{namespace}/optimiser/progress", f"{namespace}/optimiser/result"]
-    heard = tmp_path / "listener.out"
-    # a stopped process sends no discovery announcements, and a participant is dropped when its
-    # lease (Fast DDS: 20 s) runs out: the listener's is made longer than the whole test
-    lease = tmp_path / "lease.xml"
-    lease.write_text(LONG_LEASE)
-    with open(heard, "wb") as out:
-        listener = subprocess.Popen([sys.executable, Path(__file__).with_name(
-            "latched_listener.py"), *topics], stdout=out, stdin=subprocess.DEVNULL,
-            env={**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)})
-    try:
-        start_node("plant", run, namespace=namespace)
-        start_node("controller", {"use_sim_time": True}, namespace=namespace)
-        start_node("reference", {**run, "use_sim_time": True}, namespace=namespace)
-        optimiser = start_node("optimiser", {**run, "backend": "graph",
-                                             "rig_namespace": namespace, "starts": 1,
-                                             "start": list(THESIS), "max_evaluations": 6,
-                                             "bag_dir": str(tmp_path / "bags")},
-                               namespace=namespace)
-        node = Node("probe", context=context)
-        executor.add_node(node)
-        results, progress = [], []
-        node.create_subscription(String, topics[1],
-                                 lambda m: results.append(json.loads(m.data)), STATUS_QOS)
-        node.create_subscription(String, topics[0],
-                                 lambda m: progress.append(json.loads(m.data)), STATUS_QOS)
-        spin_until(executor, lambda: f"matched {topics[1]}" in heard.read_text()
-                   and f"\n{topics[0]} " in heard.read_text(), timeout=240,
-                   what="the listener's first progress")
-        os.kill(listener.pid, signal.SIGSTOP)
-        spin_until(executor, lambda: results and "waiting up to" in optimiser.text(),
-                   timeout=240, what="the optimiser's result and its wait for the listener")
-        assert optimiser.process.poll() is None, "exited with its result unacknowledged"
-        os.kill(listener.pid, signal.SIGCONT)
-        assert optimiser.process.wait(timeout=30) == 0
-        assert "not acknowledged" not in optimiser.text()
-
-        def heard_results():  # acknowledged on receipt, printed when the listener spins
-            return [json.loads(line.split(" ", 1)[1]) for line in heard.read_text().splitlines()
-                    if line.startswith(f"{topics[1]} ")]
-
-        assert wait_for(heard_results, 30, "the listener's result") == results
-    finally:
-        listener.kill()
-        listener.wait(timeout=30)
+    process, heard = listener(*topics)
+    start_node("plant", run, namespace=namespace)
+    start_node("controller", {"use_sim_time": True}, namespace=namespace)
+    start_node("reference", {**run, "use_sim_time": True}, namespace=namespace)
+    optimiser = start_node("optimiser", {**run, "backend": "graph",
+                                         "rig_namespace": namespace, "starts": 1,
+                                         "start": list(THESIS), "max_evaluations": 6,
+                                         "bag_dir": str(tmp_path / "bags")},
+                           namespace=namespace)
+    node = Node("probe", context=context)
+    executor.add_node(node)
+    results, progress = [], []
+    node.create_subscription(String, topics[1],
+                             lambda m: results.append(json.loads(m.data)), STATUS_QOS)
+    node.create_subscription(String, topics[0],
+                             lambda m: progress.append(json.loads(m.data)), STATUS_QOS)
+    stop_once_it_hears(process, heard, topics, lambda condition: spin_until(
+        executor, condition, timeout=240, what="the listener's first progress"))
+    spin_until(executor, lambda: results and "waiting up to" in optimiser.text(),
+               timeout=240, what="the optimiser's result and its wait for the listener")
+    assert optimiser.process.poll() is None, "exited with its result unacknowledged"
+    os.kill(process.pid, signal.SIGCONT)
+    assert optimiser.process.wait(timeout=30) == 0
+    assert "not acknowledged" not in optimiser.text()
+    # acknowledged on receipt, printed when the listener next spins
+    assert wait_for(lambda: heard_on(heard, topics[1]), 30, "the listener's result") == results
     local = run_optimisation(CONFIG, OptimiseSettings(cost="j1", starts=1, given=[THESIS],
                                                       max_evaluations=6, workers=1))
     assert results[0]["controller"] == "pid"
     assert [results[0]["kp"], results[0]["ki"], results[0]["kd"]] == list(local.x)
     assert results[0]["cost"] == local.cost and progress
     assert results[0]["method"] == "nelder-mead"
+
+
+def test_a_signal_ends_the_optimisers_wait_for_acknowledgement(start_node, listener):
+    namespace = "/signalled"
+    topics = [f"{namespace}/optimiser/progress", f"{namespace}/optimiser/result"]
+    process, heard = listener(*topics)
+    optimiser = start_node("optimiser", {"backend": "inproc", "frequency": 0.1, "cycles": 5,
+                                         "starts": 8, "max_evaluations": 2000},
+                           namespace=namespace)
+    stop_once_it_hears(process, heard, topics,
+                       lambda condition: wait_for(condition, 240, "the listener's first progress"))
+    wait_for(lambda: "waiting up to" in optimiser.text(), 240, "the optimiser's wait")
+    optimiser.process.send_signal(signal.SIGTERM)
+    assert optimiser.process.wait(timeout=20) == 143  # 128 + SIGTERM, well before the 30 s
