@@ -16,15 +16,15 @@ from ros_harness import spin_until
 from sma_nodes.bag import read_bag
 from sma_nodes.core import Gains, RunConfig, SquareWave, Wire, simulate
 from sma_nodes.rig import PEERS as RIG_PEERS
-from sma_nodes.rig import sees_peers
+from sma_nodes.rig import readers_matched, sees_peers
 
 NAMESPACE = "/rig1"
 
 
 # what each node must see from its own side before the plant may start: the rig's table (what
-# `sma-rig rig --attach` waits for) and the recorder's five subscriptions. Checking the plant's
-# side alone, step 0 went unanswered once under load: the plant saw every reader, the controller
-# never answered (the likely cause, not forced on purpose).
+# `sma-rig rig --attach` waits for) and the recorder's five subscriptions, and every writer must
+# have matched every reader the others report (`readers_matched`: counts alone were met by the
+# TimeSource's /clock readers while a node's own reader was not yet matched, and step 0 was lost).
 PEERS = {**RIG_PEERS,
          "recorder": ({}, {topic: 1 for topic in ("clock", "reference", "current",
                                                   "contraction", "temperature")})}
@@ -56,7 +56,8 @@ def start_hand_rig(ros, start_node, tmp_path, options, bag):
     executor.add_node(node)
 
     def ready() -> bool:
-        return all(sees_peers(status.get(name), need) for name, need in PEERS.items())
+        return (all(sees_peers(status.get(name), need) for name, need in PEERS.items())
+                and readers_matched(status.values()))
 
     def until(condition, timeout: float, what: str) -> None:
         def check() -> bool:

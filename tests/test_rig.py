@@ -181,6 +181,48 @@ def matched(status: dict, subscriptions: dict, publishers: dict) -> bool:
             and all(status.get("publishers", {}).get(t, 0) >= n for t, n in publishers.items()))
 
 
+def test_a_writer_names_the_readers_it_has_matched(ros, start_node):
+    """The plant's status names, per node, the /clock readers it has matched. A node with
+    use_sim_time has two (its TimeSource's and its own), so a count of matched readers is met
+    by the TimeSource's alone while the node's own reader may not be matched yet (then it
+    never gets tick 0: volatile); once the plant names both, that reader gets tick 0."""
+    from collections import Counter
+
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    from sma_nodes.nodes.base import DATA_QOS
+    from sma_nodes.rig import readers_matched, sees_peers
+
+    context, executor = ros
+    start_node("plant", {"timeout": 30.0})
+    probe = rclpy_node(context, "probe")
+    executor.add_node(probe)
+    status = node_status(probe)
+    listener = Node("listener", context=context,
+                    parameter_overrides=[Parameter("use_sim_time", value=True)])
+    executor.add_node(listener)
+    spin_until(executor, lambda: sees_peers(status or None, ({"clock": 1}, {})), 120,
+               "the plant to match the TimeSource's /clock reader")
+    ticks: list = []
+    listener.create_subscription(Clock, "/clock", ticks.append, DATA_QOS)
+    reads = Counter(s.topic_name for s in listener.subscriptions)
+    assert reads["/clock"] == 2  # the TimeSource's and the one just made
+    mine = {"node": listener.get_fully_qualified_name(), "reads": dict(reads)}
+    # the count is met, the names are not: the plant has not reported the new reader yet
+    assert sees_peers(status, ({"clock": 1}, {})) and not readers_matched([status, mine])
+    spin_until(executor, lambda: readers_matched([status, mine]), 60,
+               "the plant to name both /clock readers of the listener")
+    assert status["readers"]["/clock"]["/listener"] == 2
+    start = probe.create_client(Trigger, "/plant/start")
+    spin_until(executor, start.service_is_ready, 60, "the plant's start service")
+    future = start.call_async(Trigger.Request())
+    spin_until(executor, lambda: future.done() and ticks, 30, "tick 0 at the listener")
+    assert (ticks[0].clock.sec, ticks[0].clock.nanosec) == (0, 0)
+
+
 def test_missing_controller_times_out_with_a_message(ros, start_node):
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
@@ -239,13 +281,23 @@ def test_two_rigs_side_by_side_in_one_domain(domain):
     configs = [CONFIG, RunConfig(SquareWave(0.5, 2), Gains(6.2908, 0.0, 0.0))]
     rigs = [Rig(c) for c in configs]
     results: dict[int, object] = {}
+    errors: dict[int, str] = {}
+
+    def run(i: int) -> None:
+        try:
+            results[i] = rigs[i].run()
+        except Exception as error:  # named with the node logs below
+            logs = {p.name: p.read_text(errors="replace")[-2000:]
+                    for p in sorted(rigs[i].log_dir.glob("*.log"))}
+            errors[i] = f"{error}\n{logs}"
+
     try:
-        threads = [threading.Thread(target=lambda i=i: results.__setitem__(i, rigs[i].run()))
-                   for i in range(2)]
+        threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
         for thread in threads:
             thread.start()
         for thread in threads:
             thread.join(timeout=120)
+        assert not errors, errors
         assert set(results) == {0, 1}
         for i, config in enumerate(configs):
             assert_same_run(results[i], config)

@@ -217,8 +217,10 @@ class Rig:
 
 # Per node of the rig: (publishers, subscriptions) -> the endpoint count it must see from its
 # own side before a run starts. A reliable, volatile reader not yet matched to its writer never
-# gets the samples written before the match, so step 0 could be lost otherwise. Topics are keyed
-# by their last name segment ("clock" for /clock, which realtime runs do not have).
+# gets the samples written before the match, so step 0 could be lost otherwise. Counts are a
+# floor (the nodes they name exist and are matched from this side): which readers each writer
+# has matched is checked by ``readers_matched``. Topics are keyed by their last name segment
+# ("clock" for /clock, which realtime runs do not have).
 PEERS = {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
                    {topics.CURRENT: 1}),
          "controller": ({topics.CURRENT: 2},
@@ -235,6 +237,22 @@ def sees_peers(status: dict | None, need: tuple[dict, dict]) -> bool:
         counts = {topic.rstrip("/").split("/")[-1]: n for topic, n in status[side].items()}
         if any(counts.get(topic, 0) < n for topic, n in wanted.items()):
             return False
+    return True
+
+
+def readers_matched(statuses) -> bool:
+    """Whether every writer whose status names its matched readers (``RigNode.endpoints``)
+    has matched every reader that each other node reports having on that topic. Without it
+    step 0 was lost: the plant's clock writer counted 3 matched readers (controller, reference,
+    recorder), but with use_sim_time each node has a second (TimeSource) reader on /clock, so
+    3 were matched while the reference's own reader was not; it never got tick 0."""
+    statuses = [s for s in statuses if s]
+    for writer in statuses:
+        for topic, seen in writer.get("readers", {}).items():
+            for reader in statuses:
+                wanted = reader.get("reads", {}).get(topic, 0)
+                if reader is not writer and seen.get(reader["node"], 0) < wanted:
+                    return False
     return True
 
 
@@ -364,12 +382,17 @@ class RigClient:
         return PEERS
 
     def connected(self) -> bool:
-        """Every node (and the recorder) sees every peer it needs, from its own side."""
+        """Every node (and the recorder) sees every peer it needs, from its own side, and
+        every writer that reports its readers has matched each of the rig's
+        (``readers_matched``)."""
         need = self.peers()
         if self.rig.mode != "lockstep":  # no /clock
             need = {name: tuple({topic: n for topic, n in side.items() if topic != "clock"}
                                 for side in sides) for name, sides in need.items()}
         if not all(sees_peers(self.status.get(name), sides) for name, sides in need.items()):
+            return False
+        recorder = {"node": self.recorder.get_fully_qualified_name(), **self.recorder.endpoints()}
+        if not readers_matched([*self.status.values(), recorder]):
             return False
         return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
                    if not s.topic_name.startswith("/parameter_events")
@@ -513,13 +536,14 @@ class RigClient:
                                f"{self.recorder.error}")
             state = self.status.get("plant", {}).get("state")
             if state == "failed":
-                raise PeerTimeout(f"run failed: {self.status['plant']['detail']}")
+                raise PeerTimeout(f"run failed: {self.status['plant']['detail']} "
+                                  f"({self.stall()})")
             count = self.recorder.counts[topics.CURRENT]
             if count != progress[0]:
                 progress[:] = [count, time.monotonic()]
             elif time.monotonic() - progress[1] > self.rig.timeout:
                 raise PeerTimeout(f"no progress for {self.rig.timeout:g} s at step "
-                                  f"{count}: a node is stuck or gone")
+                                  f"{count}: a node is stuck or gone ({self.stall()})")
             # the plant's done says how many steps the run has (samples: one more): every
             # subscription may still be short by the same count then (they lag alike)
             steps = self.status.get("plant", {}).get("steps")
@@ -527,6 +551,21 @@ class RigClient:
                     and (steps is None or len(self.recorder.clock_times) == steps + 1))
 
         self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
+
+    def stall(self) -> str:
+        """Where a stalled lockstep run stands, as each side last reported it: the step the
+        plant waits on, what the controller answered and holds, what the recorder got."""
+        parts = []
+        plant = self.status.get("plant", {})
+        if "step" in plant:
+            parts.append(f"plant {plant.get('state')} at step {plant['step']}")
+        controller = self.status.get("controller", {})
+        if "answered" in controller:
+            holding = ", ".join(f"{k} {n}" for k, n in controller["holding"].items())
+            parts.append(f"controller answered {controller['answered']}, holds {holding}")
+        recorded = ", ".join(f"{topic.rsplit('/', 1)[-1]} {n}"
+                             for topic, n in self.recorder.counts.items())
+        return "; ".join([*parts, f"recorded {recorded}"])
 
     def drop_recorder(self) -> None:
         self.recorder.close()  # the bag first, whatever becomes of the node

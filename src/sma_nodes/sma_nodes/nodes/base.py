@@ -9,6 +9,7 @@ import json
 import signal
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -25,7 +26,14 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSCompatibility,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_check_compatible,
+)
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -253,17 +261,46 @@ class RigNode(Node):
         self.state, self.detail, self.extra = state, detail, extra
         self.publish_status()
 
+    def endpoints(self) -> dict[str, dict]:
+        """This node's rig endpoints as its status reports them: per topic, the matched count of
+        each publisher (``publishers``) and the least matched count of its subscriptions
+        (``subscriptions``), how many subscriptions it has (``reads``: two on /clock with
+        ``use_sim_time``, whose TimeSource subscribes too) and, per publisher, the readers it
+        has matched per node (``readers``, see ``matched_readers``)."""
+        data = [p for p in self.publishers if p is not self.status_pub
+                and not p.topic_name.startswith(("/rosout", "/parameter_events"))]
+        subs = [s for s in self.subscriptions
+                if not s.topic_name.startswith("/parameter_events")]
+        reads = Counter(s.topic_name for s in subs)
+        return {"publishers": {p.topic_name: p.get_subscription_count() for p in data},
+                "subscriptions": {topic: min(s.get_publisher_count() for s in subs
+                                             if s.topic_name == topic) for topic in reads},
+                "reads": dict(reads),
+                "readers": {p.topic_name: self.matched_readers(p) for p in data}}
+
+    def matched_readers(self, publisher) -> dict[str, int]:
+        """Per node (fully qualified name), the readers of ``publisher``'s topic it has matched:
+        the compatible readers this node's graph shows, once the publisher's matched count
+        covers them all (a reader is discovered, then matched); none before. A sample reaches
+        only the readers matched when it is written (volatile), so a rig must know *which*
+        readers are matched before its first sample, not how many: a count is met early by
+        a TimeSource's /clock reader or a user's tool (rosbag, Foxglove) on the topic."""
+        matched = publisher.get_subscription_count()  # first: the graph only grows meanwhile
+        topic = publisher.topic_name
+        offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)
+                   if (i.node_name, i.node_namespace) == (self.get_name(), self.get_namespace())]
+        if not offered:  # the QoS as the graph states it: comparable with the readers'
+            return {}
+        infos = [i for i in self.get_subscriptions_info_by_topic(topic)
+                 if qos_check_compatible(offered[0], i.qos_profile)[0] != QoSCompatibility.ERROR]
+        if matched < len(infos):
+            return {}
+        return dict(Counter(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
+
     def publish_status(self, **extra: Any) -> None:
-        counts = {"publishers": {p.topic_name: p.get_subscription_count()
-                                 for p in self.publishers if p is not self.status_pub
-                                 and not p.topic_name.startswith("/rosout")
-                                 and not p.topic_name.startswith("/parameter_events")},
-                  "subscriptions": {s.topic_name: s.get_publisher_count()
-                                    for s in self.subscriptions
-                                    if not s.topic_name.startswith("/parameter_events")}}
         self.status_pub.publish(String(data=json.dumps(
             {"node": self.get_fully_qualified_name(), "state": self.state,
-             "detail": self.detail, **counts, **self.extra, **extra})))
+             "detail": self.detail, **self.endpoints(), **self.extra, **extra})))
 
     def destroy_node(self) -> None:
         self._destroyed = True

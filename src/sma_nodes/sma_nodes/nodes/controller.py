@@ -88,6 +88,15 @@ class ControllerNode(RigNode):
         response.message = f"controller reset: {self.controller.params}"
         return response
 
+    def publish_status(self, **extra) -> None:
+        """Lockstep: also how many samples were answered and what waits for the rest of its
+        sample (one of the three topics short tells which message a stalled run lacks)."""
+        if self.mode == "lockstep":
+            extra = {"answered": self.samples, "holding": {
+                "clock": len(self.clock), "reference": len(self.references),
+                "contraction": len(self.contractions)}, **extra}
+        super().publish_status(**extra)
+
     def on_reference(self, raw: bytes) -> None:
         self.receive(self.references, "reference", float64_of(raw))
 

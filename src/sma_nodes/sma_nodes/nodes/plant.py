@@ -185,6 +185,8 @@ class PlantNode(RigNode):
             self.publish_status(run=self.run_id, realtime={
                 "steps": stats.samples, "missed": stats.missed, "late": stats.late,
                 "answered": stats.answered, "sim_s": stats.sim_ns * 1e-9})
+        if self.state == "running" and self.mode == "lockstep":
+            self.publish_status(step=self.k)  # the step it waits on: read by a stalled rig
         if (self.state == "running" and self.mode == "lockstep"
                 and time.monotonic() - self.waiting_since > self.param("timeout")):
             message = (f"no current for step {self.k} (t = {self.t_ns[self.k] * 1e-9:.3f} s) "
