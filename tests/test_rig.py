@@ -1,6 +1,7 @@
 """The rig through the ROS graph: nodes in separate processes, lockstep, equal to the core."""
 
 import json
+import os
 import shutil
 import signal
 import time
@@ -251,6 +252,43 @@ def test_killed_controller_ends_a_run_with_an_error(domain):
         rig.processes["controller"].kill()
         rig.run()
     shutil.rmtree(rig.log_dir)  # kept for the user after a failure
+
+
+def test_a_stalled_run_says_where_each_side_stands(domain):
+    """The controller stopped (SIGSTOP) mid-run: the error names the step the plant waits on
+    and what the recorder got, and the two agree (one current short of the plant's samples,
+    the reference one sample ahead), with the controller's last report."""
+    import re
+    import threading
+
+    rig = Rig(RunConfig(SquareWave(0.05, 2), CONFIG.gains), timeout=3.0)
+    error: list[Exception] = []
+
+    def run() -> None:
+        with pytest.raises(PeerTimeout) as raised:
+            rig.run()
+        error.append(raised.value)
+
+    try:
+        thread = threading.Thread(target=run)
+        thread.start()
+        deadline = time.monotonic() + 120
+        while rig.client.recorder is None or rig.client.recorder.counts["current"] < 200:
+            assert time.monotonic() < deadline and thread.is_alive(), "the run did not start"
+            time.sleep(0.05)
+        os.kill(rig.processes["controller"].pid, signal.SIGSTOP)
+        thread.join(timeout=120)
+    finally:
+        rig.close()
+    message = str(error[0])
+    # the plant's own account: its failure, or (the rig's timeout first) its last report
+    found = re.search(r"no current for step (\d+)|plant last reported running at step (\d+)",
+                      message)
+    k = int(next(group for group in found.groups() if group))
+    assert k >= 200
+    assert (f"recorded clock {k + 1}, reference {k + 2}, current {k}, contraction {k + 1}, "
+            f"temperature {k + 1}") in message, message
+    assert "controller last reported" in message and "answered" in message
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])

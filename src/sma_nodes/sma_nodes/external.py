@@ -36,6 +36,7 @@ import math
 import threading
 import time
 from array import array
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -365,6 +366,19 @@ class ExternalClient(RigClient):
     def connected(self) -> bool:
         return super().connected() and all(
             s.get_publisher_count() >= 1 for s in self.monitor.subscriptions)
+
+    def other_readers(self) -> list[dict]:
+        """Also the monitor and the foreign controller (its readers as this node's graph shows
+        them): plant and reference must have matched each before step 0."""
+        monitor = Counter(s.topic_name for s in self.monitor.subscriptions)
+        topics_in = [topics.resolve(self.rig.namespace, name)
+                     for name in (topics.CONTRACTION, topics.REFERENCE)] + [self.rig.clock_topic]
+        foreign = Counter(topic for topic in topics_in
+                          for info in self.node.get_subscriptions_info_by_topic(topic)
+                          if _qualified(info) == self.controller.name)
+        return [*super().other_readers(),
+                {"node": self.monitor.get_fully_qualified_name(), "reads": dict(monitor)},
+                {"node": self.controller.name, "reads": dict(foreign)}]
 
     def sample_time(self, k: int) -> str:
         if 0 <= k < len(self.grid_ns):

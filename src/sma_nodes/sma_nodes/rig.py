@@ -391,12 +391,16 @@ class RigClient:
                                 for side in sides) for name, sides in need.items()}
         if not all(sees_peers(self.status.get(name), sides) for name, sides in need.items()):
             return False
-        recorder = {"node": self.recorder.get_fully_qualified_name(), **self.recorder.endpoints()}
-        if not readers_matched([*self.status.values(), recorder]):
+        if not readers_matched([*self.status.values(), *self.other_readers()]):
             return False
         return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
                    if not s.topic_name.startswith("/parameter_events")
                    and (self.rig.mode == "lockstep" or s.topic_name != self.rig.clock_topic))
+
+    def other_readers(self) -> list[dict]:
+        """The rig's readers that publish no status, as ``readers_matched`` takes them (node
+        and reads): the in-process recorder."""
+        return [{"node": self.recorder.get_fully_qualified_name(), **self.recorder.endpoints()}]
 
     def open_recorder(self, bag: str | Path, params: ControllerParams) -> BagWriter:
         """Record the next run to ``bag``: the rig's one recorder, made at its first run and
@@ -558,11 +562,12 @@ class RigClient:
         parts = []
         plant = self.status.get("plant", {})
         if "step" in plant:
-            parts.append(f"plant {plant.get('state')} at step {plant['step']}")
+            parts.append(f"plant last reported {plant.get('state')} at step {plant['step']}")
         controller = self.status.get("controller", {})
         if "answered" in controller:
             holding = ", ".join(f"{k} {n}" for k, n in controller["holding"].items())
-            parts.append(f"controller answered {controller['answered']}, holds {holding}")
+            parts.append(f"controller last reported {controller['answered']} answered, "
+                         f"holding {holding}")
         recorded = ", ".join(f"{topic.rsplit('/', 1)[-1]} {n}"
                              for topic, n in self.recorder.counts.items())
         return "; ".join([*parts, f"recorded {recorded}"])
