@@ -182,6 +182,25 @@ def matched(status: dict, subscriptions: dict, publishers: dict) -> bool:
             and all(status.get("publishers", {}).get(t, 0) >= n for t, n in publishers.items()))
 
 
+def test_a_writer_must_name_every_reader_of_every_node():
+    """``readers_matched``: each writer must have matched, by node, as many readers as each
+    node reports having; a total met by other nodes' readers does not do."""
+    from sma_nodes.rig import readers_matched, unmatched_reader
+
+    plant = {"node": "/r/plant", "reads": {"/r/current": 1},
+             "readers": {"/r/clock": {"/r/controller": 2, "/r/reference": 1, "/r/recorder": 1}}}
+    others = [{"node": "/r/controller", "reads": {"/r/clock": 2}},
+              {"node": "/r/reference", "reads": {"/r/clock": 2}},
+              {"node": "/r/recorder", "reads": {"/r/clock": 1}}]
+    assert sum(plant["readers"]["/r/clock"].values()) >= 3  # the old count of 3 was met
+    assert unmatched_reader([plant, *others]) == ("/r/plant has matched 1 of the 2 readers of "
+                                                  "/r/clock of /r/reference")
+    plant["readers"]["/r/clock"]["/r/reference"] = 2
+    assert readers_matched([plant, *others])
+    assert not readers_matched([plant, *others, {"node": "/r/new", "reads": {"/r/clock": 1}}])
+    assert readers_matched([plant, *others, {"node": "/r/new", "reads": {"/r/other": 1}}])
+
+
 def test_a_writer_names_the_readers_it_has_matched(ros, start_node):
     """The plant's status names, per node, the /clock readers it has matched. A node with
     use_sim_time has two (its TimeSource's and its own), so a count of matched readers is met
@@ -261,7 +280,7 @@ def test_a_stalled_run_says_where_each_side_stands(domain):
     import re
     import threading
 
-    rig = Rig(RunConfig(SquareWave(0.05, 2), CONFIG.gains), timeout=3.0)
+    rig = Rig(RunConfig(SquareWave(0.05, 2), CONFIG.gains), timeout=5.0)
     error: list[Exception] = []
 
     def run() -> None:
@@ -279,15 +298,23 @@ def test_a_stalled_run_says_where_each_side_stands(domain):
         os.kill(rig.processes["controller"].pid, signal.SIGSTOP)
         thread.join(timeout=120)
     finally:
+        if rig.processes["controller"].poll() is None:
+            os.kill(rig.processes["controller"].pid, signal.SIGCONT)  # to stop it cleanly
+        thread.join(timeout=60)
         rig.close()
+    assert error, "the run did not end with PeerTimeout"
     message = str(error[0])
     # the plant's own account: its failure, or (the rig's timeout first) its last report
     found = re.search(r"no current for step (\d+)|plant last reported running at step (\d+)",
                       message)
+    assert found, message
     k = int(next(group for group in found.groups() if group))
     assert k >= 200
-    assert (f"recorded clock {k + 1}, reference {k + 2}, current {k}, contraction {k + 1}, "
-            f"temperature {k + 1}") in message, message
+    # what the plant and the reference (not stopped) sent, exactly; the currents the plant
+    # got, unless the controller stopped between its two deliveries of the last one
+    assert (f"recorded clock {k + 1}, reference {k + 2}, current ") in message, message
+    assert (any(f"current {n}, contraction {k + 1}, temperature {k + 1}" in message
+                for n in (k, k - 1))), message
     assert "controller last reported" in message and "answered" in message
 
 

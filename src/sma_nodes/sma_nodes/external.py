@@ -57,7 +57,7 @@ from sma_nodes import topics
 from sma_nodes.core import RunConfig, RunResult
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
-from sma_nodes.nodes.base import DATA_QOS, float64_of
+from sma_nodes.nodes.base import DATA_QOS, float64_of, qualified_name
 from sma_nodes.rig import Rig, RigClient
 
 EXTERNAL = "external"  # the --controller name of a foreign controller node
@@ -94,13 +94,9 @@ class ForeignController:
     subscribes: frozenset[str]
 
 
-def _qualified(info) -> str:
-    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-
-
 def _check_endpoint(info, topic: str, side: str) -> None:
     """Type and QoS the contract fixes (history is not visible across the graph)."""
-    name = _qualified(info)
+    name = qualified_name(info)
     if info.topic_type != topics.FLOAT64:
         raise ContractViolation(f"{name} {side} {topic} as {info.topic_type}: the contract "
                                 f"needs {topics.FLOAT64}")
@@ -128,8 +124,8 @@ def find_controller(node: Node, namespace: str, clock_topic: str) -> ForeignCont
                      for key, topic in inputs.items()}
     if any(i.node_name == UNKNOWN_NODE for infos in subscriptions.values() for i in infos):
         return None
-    listening = {_qualified(i) for i in subscriptions[topics.CONTRACTION]}
-    names = sorted({_qualified(i) for i in publishers} & listening)
+    listening = {qualified_name(i) for i in subscriptions[topics.CONTRACTION]}
+    names = sorted({qualified_name(i) for i in publishers} & listening)
     if not names:
         return None
     if len(names) > 1:
@@ -138,12 +134,12 @@ def find_controller(node: Node, namespace: str, clock_topic: str) -> ForeignCont
                                 "controller per rig")
     name = names[0]
     for info in publishers:
-        if _qualified(info) == name:
+        if qualified_name(info) == name:
             _check_endpoint(info, current, "publishes")
     subscribes = set()
     for key, infos in subscriptions.items():
         for info in infos:
-            if _qualified(info) == name:
+            if qualified_name(info) == name:
                 subscribes.add(key)
                 if key != "clock":
                     _check_endpoint(info, inputs[key], "subscribes")
@@ -369,13 +365,17 @@ class ExternalClient(RigClient):
 
     def other_readers(self) -> list[dict]:
         """Also the monitor and the foreign controller (its readers as this node's graph shows
-        them): plant and reference must have matched each before step 0."""
+        them): plant and reference must have matched each before step 0. (The other way, the
+        foreign controller's ``current`` writer, only the readers' side can be checked: the
+        counts of ``peers``.)"""
         monitor = Counter(s.topic_name for s in self.monitor.subscriptions)
         topics_in = [topics.resolve(self.rig.namespace, name)
                      for name in (topics.CONTRACTION, topics.REFERENCE)] + [self.rig.clock_topic]
+        # those a volatile writer can match (a transient-local reader it never matches)
         foreign = Counter(topic for topic in topics_in
                           for info in self.node.get_subscriptions_info_by_topic(topic)
-                          if _qualified(info) == self.controller.name)
+                          if qualified_name(info) == self.controller.name
+                          and info.qos_profile.durability == DurabilityPolicy.VOLATILE)
         return [*super().other_readers(),
                 {"node": self.monitor.get_fully_qualified_name(), "reads": dict(monitor)},
                 {"node": self.controller.name, "reads": dict(foreign)}]

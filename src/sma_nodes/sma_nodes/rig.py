@@ -240,20 +240,29 @@ def sees_peers(status: dict | None, need: tuple[dict, dict]) -> bool:
     return True
 
 
-def readers_matched(statuses) -> bool:
-    """Whether every writer whose status names its matched readers (``RigNode.endpoints``)
-    has matched every reader that each other node reports having on that topic. Without it
-    step 0 was lost: the plant's clock writer counted 3 matched readers (controller, reference,
-    recorder), but with use_sim_time each node has a second (TimeSource) reader on /clock, so
-    3 were matched while the reference's own reader was not; it never got tick 0."""
+def unmatched_reader(statuses) -> str | None:
+    """The first reader that a writer has not matched yet, in words; None once every writer
+    whose status names its matched readers (``RigNode.endpoints``) has matched every reader
+    that each other node reports having on that topic (``reads``; a node whose status is not
+    at hand, such as the runner's recorder, is given as ``{"node": ..., "reads": ...}``)."""
     statuses = [s for s in statuses if s]
     for writer in statuses:
         for topic, seen in writer.get("readers", {}).items():
             for reader in statuses:
                 wanted = reader.get("reads", {}).get(topic, 0)
                 if reader is not writer and seen.get(reader["node"], 0) < wanted:
-                    return False
-    return True
+                    return (f"{writer['node']} has matched {seen.get(reader['node'], 0)} of the "
+                            f"{wanted} readers of {topic} of {reader['node']}")
+    return None
+
+
+def readers_matched(statuses) -> bool:
+    """Whether every writer has matched every reader of the rig (``unmatched_reader``).
+    Without it step 0 was lost: the plant's clock writer counted 3 matched readers
+    (controller, reference, recorder), but with use_sim_time each node has a second
+    (TimeSource) reader on /clock, so 3 were matched while the reference's own reader was
+    not; it never got tick 0."""
+    return unmatched_reader(statuses) is None
 
 
 RESEND_S = 5.0  # a service request of an idempotent verb unanswered this long is sent again
@@ -398,9 +407,18 @@ class RigClient:
                    and (self.rig.mode == "lockstep" or s.topic_name != self.rig.clock_topic))
 
     def other_readers(self) -> list[dict]:
-        """The rig's readers that publish no status, as ``readers_matched`` takes them (node
-        and reads): the in-process recorder."""
-        return [{"node": self.recorder.get_fully_qualified_name(), **self.recorder.endpoints()}]
+        """The rig's readers whose status this node does not subscribe, as
+        ``readers_matched`` takes them (node and reads): the in-process recorder."""
+        return [{"node": self.recorder.get_fully_qualified_name(),
+                 "reads": self.recorder.endpoints()["reads"]}]
+
+    def wait_connected(self) -> None:
+        """Spin until ``connected``; a timeout names the first reader still unmatched."""
+        try:
+            self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
+        except PeerTimeout as error:
+            reason = unmatched_reader([*self.status.values(), *self.other_readers()])
+            raise PeerTimeout(f"{error} ({reason})" if reason else str(error)) from None
 
     def open_recorder(self, bag: str | Path, params: ControllerParams) -> BagWriter:
         """Record the next run to ``bag``: the rig's one recorder, made at its first run and
@@ -410,6 +428,9 @@ class RigClient:
         block once they hold 5,000 samples)."""
         if self.recorder is None:
             stamp = "step" if self.rig.mode == "lockstep" else "receipt"
+            # a status from before names the readers of any recorder before (same name): only
+            # statuses sent after this one's readers exist count
+            self.status.clear()
             self.recorder = RecorderNode(
                 path=str(bag), run_config=self.describe(params), keep=True,
                 namespace=self.rig.namespace, context=self.rig.context,
@@ -442,7 +463,7 @@ class RigClient:
             self.prepare(params)
             with lifetime.deferred():
                 self.open_recorder(bag, params)
-            self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
+            self.wait_connected()
             self.rig.ready_timeout = self.rig.timeout
             self.status.pop("plant", None)
             self.call("reference", "start")
@@ -499,7 +520,7 @@ class RigClient:
             # a signal meanwhile comes once the new bag is the recorder's (finished below)
             with lifetime.deferred():
                 writer = self.open_recorder(bag, params)
-            self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
+            self.wait_connected()
             self.rig.ready_timeout = self.rig.timeout  # up: from now on every wait is short
             self.status.pop("plant", None)
             started = time.perf_counter()

@@ -26,6 +26,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -78,6 +79,12 @@ def clock_ns_of(raw: bytes) -> int:
         return clock.sec * 1_000_000_000 + clock.nanosec
 
 
+def qualified_name(info) -> str:
+    """The fully qualified name of the node of a graph endpoint (``TopicEndpointInfo``), as
+    ``Node.get_fully_qualified_name()`` gives it."""
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
 def descriptor_of(spec: Spec, read_only: bool | None = None) -> ParameterDescriptor:
     """The ParameterDescriptor of a run parameter: description with unit, range
     (``FloatingPointRange``/``IntegerRange``), choices, read-only."""
@@ -109,6 +116,7 @@ class RigNode(Node):
         self.detail = ""
         self.extra: dict[str, Any] = {}  # e.g. the finished run's steps: in every status
         self.stopping: rclpy.task.Future | None = None  # completed by SIGINT/SIGTERM (_main)
+        self.last_endpoints: dict | None = None  # the endpoints of the last status
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
         self.add_on_set_parameters_callback(self._check_parameters)
         self._wake = self.create_timer(0.25, self._tick,
@@ -278,29 +286,43 @@ class RigNode(Node):
                 "reads": dict(reads),
                 "readers": {p.topic_name: self.matched_readers(p) for p in data}}
 
-    def matched_readers(self, publisher) -> dict[str, int]:
+    def matched_readers(self, publisher: Publisher) -> dict[str, int]:
         """Per node (fully qualified name), the readers of ``publisher``'s topic it has matched:
-        the compatible readers this node's graph shows, once the publisher's matched count
-        covers them all (a reader is discovered, then matched); none before. A sample reaches
-        only the readers matched when it is written (volatile), so a rig must know *which*
-        readers are matched before its first sample, not how many: a count is met early by
-        a TimeSource's /clock reader or a user's tool (rosbag, Foxglove) on the topic."""
-        matched = publisher.get_subscription_count()  # first: the graph only grows meanwhile
+        the readers of its type and a compatible QoS that this node's graph shows, once the
+        publisher's matched count covers them all; none before. A sample reaches only the
+        readers matched when it is written (volatile), so a rig must know *which* readers are
+        matched before its first sample, not how many: a count is met early by a TimeSource's
+        /clock reader or a user's tool (rosbag, Foxglove) on the topic.
+
+        The count is read first: Fast DDS (this RMW) puts a remote reader in the graph before
+        a writer matches it, and unmatches it before it leaves the graph, so a count read
+        earlier that covers the graph read later means every reader shown is matched. (Under
+        an RMW that builds its graph otherwise this holds less strictly.)"""
+        matched = publisher.get_subscription_count()
         topic = publisher.topic_name
-        offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)
+        # its own endpoint as the graph states it: QoS comparable with the readers' (the
+        # profile it was made with leaves deadline and lease at "default", which the check
+        # takes for incompatible with the readers' "infinite")
+        offered = [i for i in self.get_publishers_info_by_topic(topic)
                    if (i.node_name, i.node_namespace) == (self.get_name(), self.get_namespace())]
-        if not offered:  # the QoS as the graph states it: comparable with the readers'
+        if not offered:
             return {}
         infos = [i for i in self.get_subscriptions_info_by_topic(topic)
-                 if qos_check_compatible(offered[0], i.qos_profile)[0] != QoSCompatibility.ERROR]
+                 if i.topic_type == offered[0].topic_type
+                 and qos_check_compatible(offered[0].qos_profile, i.qos_profile)[0]
+                 != QoSCompatibility.ERROR]
         if matched < len(infos):
             return {}
-        return dict(Counter(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos))
+        return dict(Counter(qualified_name(i) for i in infos))
 
     def publish_status(self, **extra: Any) -> None:
+        """The status; while running, with the endpoints of the last one before (the graph is
+        not queried on the loop's thread at every tick of a run)."""
+        if self.state != "running" or self.last_endpoints is None:
+            self.last_endpoints = self.endpoints()
         self.status_pub.publish(String(data=json.dumps(
             {"node": self.get_fully_qualified_name(), "state": self.state,
-             "detail": self.detail, **self.endpoints(), **self.extra, **extra})))
+             "detail": self.detail, **self.last_endpoints, **self.extra, **extra})))
 
     def destroy_node(self) -> None:
         self._destroyed = True
