@@ -57,7 +57,7 @@ from sma_nodes import topics
 from sma_nodes.core import RunConfig, RunResult
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
-from sma_nodes.nodes.base import DATA_QOS, float64_of, qualified_name
+from sma_nodes.nodes.base import DATA_QOS, float64_of, qualified_name, reads_of
 from sma_nodes.rig import Rig, RigClient
 
 EXTERNAL = "external"  # the --controller name of a foreign controller node
@@ -368,7 +368,6 @@ class ExternalClient(RigClient):
         them): plant and reference must have matched each before step 0. (The other way, the
         foreign controller's ``current`` writer, only the readers' side can be checked: the
         counts of ``peers``.)"""
-        monitor = Counter(s.topic_name for s in self.monitor.subscriptions)
         topics_in = [topics.resolve(self.rig.namespace, name)
                      for name in (topics.CONTRACTION, topics.REFERENCE)] + [self.rig.clock_topic]
         # those a volatile writer can match (a transient-local reader it never matches)
@@ -377,7 +376,7 @@ class ExternalClient(RigClient):
                           if qualified_name(info) == self.controller.name
                           and info.qos_profile.durability == DurabilityPolicy.VOLATILE)
         return [*super().other_readers(),
-                {"node": self.monitor.get_fully_qualified_name(), "reads": dict(monitor)},
+                {"node": self.monitor.get_fully_qualified_name(), "reads": reads_of(self.monitor)},
                 {"node": self.controller.name, "reads": dict(foreign)}]
 
     def sample_time(self, k: int) -> str:

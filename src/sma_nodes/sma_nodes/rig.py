@@ -33,7 +33,7 @@ from sma_nodes.core import ControllerParams, CostAccumulator, RunConfig, RunResu
 from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import BagError, ParameterError, PeerTimeout, SmaError
 from sma_nodes.files import check_new_folder, remove_if_empty
-from sma_nodes.nodes.base import EXECUTORS, STATUS_QOS, make_executor
+from sma_nodes.nodes.base import EXECUTORS, STATUS_QOS, make_executor, reads_of, rig_subscriptions
 from sma_nodes.nodes.config import MODES, PEER_TIMEOUT_S, node_parameters
 from sma_nodes.nodes.recorder import RecorderNode
 
@@ -400,24 +400,27 @@ class RigClient:
                                 for side in sides) for name, sides in need.items()}
         if not all(sees_peers(self.status.get(name), sides) for name, sides in need.items()):
             return False
-        if not readers_matched([*self.status.values(), *self.other_readers()]):
+        if not readers_matched(self.rig_readers()):
             return False
-        return all(s.get_publisher_count() >= 1 for s in self.recorder.subscriptions
-                   if not s.topic_name.startswith("/parameter_events")
-                   and (self.rig.mode == "lockstep" or s.topic_name != self.rig.clock_topic))
+        return all(s.get_publisher_count() >= 1 for s in rig_subscriptions(self.recorder)
+                   if self.rig.mode == "lockstep" or s.topic_name != self.rig.clock_topic)
+
+    def rig_readers(self) -> list[dict]:
+        """Every node's status and ``other_readers``: what ``readers_matched`` checks."""
+        return [*self.status.values(), *self.other_readers()]
 
     def other_readers(self) -> list[dict]:
         """The rig's readers whose status this node does not subscribe, as
         ``readers_matched`` takes them (node and reads): the in-process recorder."""
         return [{"node": self.recorder.get_fully_qualified_name(),
-                 "reads": self.recorder.endpoints()["reads"]}]
+                 "reads": reads_of(self.recorder)}]
 
     def wait_connected(self) -> None:
         """Spin until ``connected``; a timeout names the first reader still unmatched."""
         try:
             self.spin(self.connected, "every node to discover its peers", self.rig.ready_timeout)
         except PeerTimeout as error:
-            reason = unmatched_reader([*self.status.values(), *self.other_readers()])
+            reason = unmatched_reader(self.rig_readers())
             raise PeerTimeout(f"{error} ({reason})" if reason else str(error)) from None
 
     def open_recorder(self, bag: str | Path, params: ControllerParams) -> BagWriter:

@@ -85,6 +85,17 @@ def qualified_name(info) -> str:
     return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
+def rig_subscriptions(node: Node) -> list:
+    """A node's subscriptions on the rig's topics (not ``/parameter_events``)."""
+    return [s for s in node.subscriptions if not s.topic_name.startswith("/parameter_events")]
+
+
+def reads_of(node: Node) -> dict[str, int]:
+    """How many subscriptions ``node`` has per rig topic, as a status's ``reads`` says it (two
+    on /clock with ``use_sim_time``, whose TimeSource subscribes too)."""
+    return dict(Counter(s.topic_name for s in rig_subscriptions(node)))
+
+
 def descriptor_of(spec: Spec, read_only: bool | None = None) -> ParameterDescriptor:
     """The ParameterDescriptor of a run parameter: description with unit, range
     (``FloatingPointRange``/``IntegerRange``), choices, read-only."""
@@ -277,13 +288,12 @@ class RigNode(Node):
         has matched per node (``readers``, see ``matched_readers``)."""
         data = [p for p in self.publishers if p is not self.status_pub
                 and not p.topic_name.startswith(("/rosout", "/parameter_events"))]
-        subs = [s for s in self.subscriptions
-                if not s.topic_name.startswith("/parameter_events")]
-        reads = Counter(s.topic_name for s in subs)
+        subs = rig_subscriptions(self)
+        reads = reads_of(self)
         return {"publishers": {p.topic_name: p.get_subscription_count() for p in data},
                 "subscriptions": {topic: min(s.get_publisher_count() for s in subs
                                              if s.topic_name == topic) for topic in reads},
-                "reads": dict(reads),
+                "reads": reads,
                 "readers": {p.topic_name: self.matched_readers(p) for p in data}}
 
     def matched_readers(self, publisher: Publisher) -> dict[str, int]:
