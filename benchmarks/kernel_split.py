@@ -17,7 +17,7 @@ import time
 import numpy as np
 from numba import njit
 
-from sma_nodes.bench import controller_config
+from sma_nodes.app.bench import controller_config
 from sma_nodes.core import controllers, kernel, simulate
 from sma_nodes.core.simulate import CHUNK_STEPS, Controller, Plant, grid_chunks
 

@@ -9,7 +9,7 @@ import json
 import os
 import platform
 
-from sma_nodes.bench import _realtime_figures
+from sma_nodes.app.bench import _realtime_figures
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--repeats", type=int, default=3)

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-SMA_RIG = shutil.which("sma-rig") or f"{sys.executable} -m sma_nodes.cli"
+SMA_RIG = shutil.which("sma-rig") or f"{sys.executable} -m sma_nodes sma-rig"
 
 
 def run(command: list[str], ok: bool = True, timeout: float = 300,

@@ -69,8 +69,8 @@ def rig_nodes(marker: str) -> dict[int, str]:
     every process it starts inherits: a namespace or a pid could be another's, pids are
     reused and a shared machine has orphans of other people's runners)."""
     tag = f"{MARK}={marker}".encode()
-    return {pid: text for pid, text in processes_with("sma_nodes.nodes.").items()
-            if tag in environ(pid).split(b"\0")}
+    return {pid: text for pid, text in processes_with("-m sma_nodes ").items()
+            if "--ros-args" in text and tag in environ(pid).split(b"\0")}
 
 
 def stats(pid: int) -> dict[str, int]:
@@ -108,7 +108,7 @@ class Command:
 
     def node_pid(self, name: str) -> int | None:
         for pid, text in self.nodes().items():
-            if f"sma_nodes.nodes.{name} " in text:
+            if f"-m sma_nodes {name} " in text:
                 return pid
         return None
 

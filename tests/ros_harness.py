@@ -53,7 +53,7 @@ def spin_until(executor, condition, timeout: float = 60.0, what: str = "conditio
 
 
 class NodeProcess:
-    """A node started as its own process: ``python -m sma_nodes.nodes.<name> --ros-args ...``."""
+    """A node started as its own process: ``python -m sma_nodes <name> --ros-args ...``."""
 
     def __init__(self, name: str, parameters: dict | None = None, namespace: str = "/",
                  command: list[str] | None = None, log: Path | None = None,
@@ -64,7 +64,7 @@ class NodeProcess:
         for key, value in (parameters or {}).items():
             text = ("true" if value else "false") if isinstance(value, bool) else str(value)
             args += ["-p", f"{key}:={text}"]
-        self.command = (command or [sys.executable, "-m", f"sma_nodes.nodes.{name}"]) + args
+        self.command = (command or [sys.executable, "-m", "sma_nodes", name]) + args
         self.log = log
         self.output = open(log, "wb") if log else subprocess.DEVNULL  # noqa: SIM115
         self.process = subprocess.Popen(self.command, stdout=self.output,

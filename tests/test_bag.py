@@ -14,7 +14,9 @@ import yaml
 from commands import one_line_error, sma_rig
 
 from sma_nodes import topics
-from sma_nodes.bag import BagWriter, evaluate_bag, read_bag
+from sma_nodes.bags.evaluate import evaluate_bag
+from sma_nodes.bags.reader import read_bag
+from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -171,7 +173,7 @@ def test_bag_missing_a_topic_is_an_error(tmp_path):
     result = simulate(CONFIG, keep_trajectory=True)
     trj = result.trajectory
     payloads = dict(zip(trj.t_ns.tolist(), trj.contraction.tolist(), strict=True))
-    from sma_nodes.bag import encode_clock, encode_float64
+    from sma_nodes.bags.writer import encode_clock, encode_float64
 
     for (t, _), clock, y in zip(payloads.items(), encode_clock(trj.t_ns),
                                 encode_float64(trj.contraction), strict=True):

@@ -27,7 +27,9 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlu
 from rosbags.typesys import Stores, get_typestore
 
 from sma_nodes import topics
-from sma_nodes.bag import BagWriter, evaluate_bag, read_bag
+from sma_nodes.bags.evaluate import evaluate_bag
+from sma_nodes.bags.reader import read_bag
+from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -297,7 +299,7 @@ def test_run_record_is_cross_checked_with_the_recorded_reference(tmp_path, run):
 
 KILLED_WRITER = """
 import os, signal, sys
-from sma_nodes.bag import BagWriter
+from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
 config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346))
 writer = BagWriter(sys.argv[1], config, chunk_size=16 * 1024)
@@ -382,7 +384,7 @@ def test_the_sample_bag_and_the_foxglove_layout_are_current():
     rosbag2 record); the installed layout file is the one `sma-rig bag layout` writes."""
     from pathlib import Path
 
-    from sma_nodes.foxglove import layout
+    from sma_nodes.bags.foxglove import layout
 
     repo = Path(__file__).resolve().parents[1]
     text = (repo / "bags" / "sample_run" / "metadata.yaml").read_text()

@@ -9,12 +9,12 @@ import time
 import numpy as np
 import pytest
 
+from sma_nodes.app.robust import RobustSettings, robust_study
 from sma_nodes.core import Gains, RunConfig, SquareWave
-from sma_nodes.core.cluster import DaskPool, parse_cluster
-from sma_nodes.core.parallel import RunPool
-from sma_nodes.core.robust import RobustSettings, robust_study
 from sma_nodes.core.simulate import RunCost
-from sma_nodes.core.tracking import ProgressBar, TrackedPool
+from sma_nodes.engine.cluster import DaskPool, parse_cluster
+from sma_nodes.engine.parallel import RunPool
+from sma_nodes.engine.tracking import ProgressBar, TrackedPool
 from sma_nodes.errors import ParameterError
 
 CONFIG = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0))
@@ -78,7 +78,7 @@ def test_robust_optimisation_on_the_cluster_equals_the_local_pool(cluster, on_lo
 
 
 def test_the_thesis_study_on_the_cluster_equals_the_local_pool(cluster):
-    from sma_nodes.core.study import run_study
+    from sma_nodes.app.study import run_study
 
     kwargs = dict(starts=1, seed=1, cycles=1, max_evaluations=20, costs=("j1",),
                   landscape_points=4)

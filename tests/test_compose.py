@@ -7,11 +7,11 @@ import pytest
 from commands import sma_rig
 from test_rig import CONFIG, assert_same_run
 
-from sma_nodes.bag import evaluate_bag
-from sma_nodes.compose import ComposedRig
+from sma_nodes.bags.evaluate import evaluate_bag
 from sma_nodes.core import Gains, RunConfig, Scheme, Step, simulate
 from sma_nodes.errors import ParameterError, SmaError
-from sma_nodes.rig import run_graph
+from sma_nodes.ros.compose import ComposedRig
+from sma_nodes.ros.runs import run_graph
 
 
 def test_composed_runs_equal_the_core_and_take_new_gains(domain, tmp_path):
@@ -57,7 +57,7 @@ def test_optimiser_graph_backend_on_a_composed_rig_finds_the_in_process_optimum(
     from test_optimiser_backends import CONFIG as SHORT
     from test_optimiser_backends import THESIS
 
-    from sma_nodes.optimiser import OptimiseSettings, run_optimisation
+    from sma_nodes.app.optimise import OptimiseSettings, run_optimisation
 
     common = {"cost": "j1", "starts": 1, "seed": 3, "given": [THESIS], "max_evaluations": 6}
     local = run_optimisation(SHORT, OptimiseSettings(**common, workers=1))

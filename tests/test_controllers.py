@@ -96,7 +96,7 @@ def toy_config():
 
 
 def test_a_toy_controller_from_a_test_module_runs_in_process_and_in_the_optimiser():
-    from sma_nodes.optimiser import OptimiseSettings, best_params, run_optimisation
+    from sma_nodes.app.optimise import OptimiseSettings, best_params, run_optimisation
 
     config = toy_config()
     run = simulate(config, keep_trajectory=True).trajectory
@@ -112,8 +112,8 @@ def test_a_toy_controller_from_a_test_module_runs_in_process_and_in_the_optimise
 
 
 def test_a_toy_controller_runs_in_the_study(tmp_path):
-    from sma_nodes.core.study import run_study
-    from sma_nodes.report import write_report
+    from sma_nodes.app.reports import write_report
+    from sma_nodes.app.study import run_study
 
     toy_config()  # registers it
     study = run_study(starts=1, seed=1, cycles=1, max_evaluations=10, workers=2,
@@ -141,7 +141,7 @@ def test_every_controller_and_a_custom_model_through_the_graph(domain, toy_path,
     non-default wire and FOD surface, through the graph equal the in-process runs to 1e-12."""
     from test_rig import assert_same_run
 
-    from sma_nodes.rig import Rig
+    from sma_nodes.ros.rig import Rig
 
     wire = Wire(convection=82.0, r_austenite=4.2, latent_heat=0.05)
     surface = FodSurface(x2=0.052, x3=-45.0, x4=0.11, x5=-25.0, y_sat=12.0)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from commands import one_line_error, sma_rig
 
-from sma_nodes.bag_signals import read_record
+from sma_nodes.bags.signals import read_record
 from sma_nodes.core import Wire
 from sma_nodes.core.excitation import Excitation
 from sma_nodes.core.wirefile import WireFile, load_wire, save_wire

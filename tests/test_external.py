@@ -18,7 +18,7 @@ import pytest
 from commands import one_line_error, sma_rig
 from ros_harness import spin_until
 
-from sma_nodes.bag import read_bag
+from sma_nodes.bags.reader import read_bag
 from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, simulate
 from sma_nodes.core.optimise import optimise
 from sma_nodes.core.simulate import RunCost
@@ -141,7 +141,7 @@ def test_a_foreign_pid_scores_as_the_in_process_pid_live_and_from_its_bag(foreig
 
 
 def test_the_rig_sets_the_foreign_parameters_and_each_run_equals_the_core(foreign, namespace):
-    from sma_nodes.external import ExternalRig
+    from sma_nodes.ros.external import ExternalRig
 
     foreign()
     config = RunConfig(SquareWave(0.25, 1), GAINS, FAST_SCHEME)

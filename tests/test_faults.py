@@ -20,7 +20,7 @@ import pytest
 from commands import one_line_error, sma_rig
 from processes import Command, wait_for
 
-from sma_nodes.bag import read_bag
+from sma_nodes.bags.reader import read_bag
 from sma_nodes.core import RunConfig, SquareWave, simulate
 
 KILLS = int(os.environ.get("SMA_FAULT_KILLS", "1"))

@@ -7,6 +7,7 @@ import pytest
 from commands import one_line_error, sma_rig
 from scipy import optimize as scipy_optimize
 
+from sma_nodes.app.study import bandwidth, run_study, table_rows
 from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
 from sma_nodes.core.optimise import (
     BUDGETS,
@@ -15,9 +16,8 @@ from sma_nodes.core.optimise import (
     optimise,
     starting_points,
 )
-from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.simulate import RunCost
-from sma_nodes.core.study import bandwidth, run_study, table_rows
+from sma_nodes.engine.parallel import RunPool
 from sma_nodes.errors import ParameterError
 
 CONFIG = RunConfig(SquareWave(0.25, 2), Gains(0.0, 0.0, 0.0))
@@ -162,7 +162,7 @@ def test_bandwidth_is_the_highest_frequency_below_e_star():
 
 
 def test_study_meets_the_bar_and_cross_evaluates(tmp_path):
-    from sma_nodes.report import write_report
+    from sma_nodes.app.reports import write_report
 
     study = run_study(starts=2, seed=1, cycles=2, max_evaluations=40, workers=2,
                       costs=("j3",), landscape_points=4)
@@ -184,7 +184,7 @@ def test_study_meets_the_bar_and_cross_evaluates(tmp_path):
 
 
 def test_study_with_a_global_method_states_it(tmp_path):
-    from sma_nodes.report import write_report
+    from sma_nodes.app.reports import write_report
 
     study = run_study(seed=1, cycles=2, max_evaluations=60, workers=2, costs=("j3",),
                       landscape_points=3, method="tpe")
@@ -271,7 +271,7 @@ def test_compare_reports_sample_efficiency_and_plots(tmp_path):
 
 
 def test_comparison_curves_agree_with_the_search_they_trace():
-    from sma_nodes.core.compare import compare
+    from sma_nodes.app.compare import compare
 
     cost = RunCost(CONFIG, "j1")
     comparison = compare(cost, PID_SPACE, ["nelder-mead", "tpe"], seeds=2, budget=40,

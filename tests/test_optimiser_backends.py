@@ -11,10 +11,10 @@ import pytest
 from processes import wait_for
 from ros_harness import spin_until
 
-from sma_nodes.bag import evaluate_bag
+from sma_nodes.app.optimise import OptimiseSettings, run_optimisation
+from sma_nodes.bags.evaluate import evaluate_bag
 from sma_nodes.core import Gains, RunConfig, SquareWave
 from sma_nodes.errors import SmaError
-from sma_nodes.optimiser import OptimiseSettings, run_optimisation
 
 CONFIG = RunConfig(SquareWave(0.5, 1), Gains(0.0, 0.0, 0.0))
 THESIS = (1.1477, 0.4265, 1.346)

@@ -13,10 +13,10 @@ import pytest
 from commands import one_line_error, run, sma_rig
 from ros_harness import spin_until
 
-from sma_nodes.bag import read_bag
+from sma_nodes.bags.reader import read_bag
 from sma_nodes.core import Gains, RunConfig, SquareWave, Wire, simulate
-from sma_nodes.rig import PEERS as RIG_PEERS
-from sma_nodes.rig import readers_matched, sees_peers
+from sma_nodes.ros.rig import PEERS as RIG_PEERS
+from sma_nodes.ros.rig import readers_matched, sees_peers
 
 NAMESPACE = "/rig1"
 
@@ -156,7 +156,7 @@ def test_recorder_run_config_on_the_command_line(start_node, tmp_path):
     and refuse with a traceback) gives one line naming the fix; so does JSON that is no run."""
     config = RunConfig(SquareWave(0.25, 2), Gains(1.0, 0.1, 0.2))
     text = json.dumps(config.describe())
-    command = [sys.executable, "-m", "sma_nodes.nodes.recorder", "--ros-args", "-p",
+    command = [sys.executable, "-m", "sma_nodes", "recorder", "--ros-args", "-p",
                f"path:={tmp_path / 'x'}"]
     one_line_error(run([*command, "-p", f"run_config:={text}"], ok=False), "quote it")
     one_line_error(run([*command, "-p", "run_config:='{\"gains\": 1}'"], ok=False),

@@ -19,7 +19,7 @@ from conftest import REPO
 from processes import Command, wait_for
 
 from sma_nodes import cli
-from sma_nodes.bag import read_bag
+from sma_nodes.bags.reader import read_bag
 
 SAMPLE_BAG = REPO / "bags" / "sample_run"
 FAST = ["--frequency", "2", "--cycles", "1", "--scheme", "fd", "--dt", "0.01"]
@@ -174,10 +174,10 @@ def test_a_run_that_fails_before_recording_leaves_no_bag_folder(tmp_path):
 
 def test_graph_evaluations_never_replace_an_existing_bag_and_logs_go_after_a_clean_run(
         domain, tmp_path):
+    from sma_nodes.app.optimise import GraphCost
     from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave
     from sma_nodes.errors import SmaError
-    from sma_nodes.optimiser import GraphCost
-    from sma_nodes.rig import Rig
+    from sma_nodes.ros.rig import Rig
 
     config = RunConfig(SquareWave(2.0, 1), Gains(1.0, 0.1, 0.1), Scheme("fd", dt=0.01))
     folder = tmp_path / "optimise_x"
@@ -197,7 +197,7 @@ def test_graph_evaluations_never_replace_an_existing_bag_and_logs_go_after_a_cle
 def test_a_failed_rig_keeps_its_logs_and_names_them(domain):
     from sma_nodes.core import Gains, RunConfig, SquareWave
     from sma_nodes.errors import SmaError
-    from sma_nodes.rig import Rig
+    from sma_nodes.ros.rig import Rig
 
     with pytest.raises(SmaError) as failure, Rig(RunConfig(SquareWave(0.05, 2),
                                                            Gains(1.0, 0.1, 0.1)),

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from ros_harness import spin_until
 
-from sma_nodes.bag import read_bag
+from sma_nodes.bags.reader import read_bag
 
 SAMPLE = Path(__file__).resolve().parents[1] / "bags" / "sample_run"
 
 
 def sma_rig_replay(*args, timeout=120):
-    return subprocess.Popen([sys.executable, "-m", "sma_nodes.cli", "replay", *args],
+    return subprocess.Popen([sys.executable, "-m", "sma_nodes", "sma-rig", "replay", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

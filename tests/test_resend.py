@@ -9,7 +9,7 @@ import pytest
 from rclpy.task import Future
 
 from sma_nodes.errors import PeerTimeout
-from sma_nodes.rig import RigClient
+from sma_nodes.ros.rig import RigClient
 
 
 def copies():

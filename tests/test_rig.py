@@ -14,7 +14,8 @@ from ros_harness import spin_until
 
 from sma_nodes.core import Gains, RunConfig, SquareWave, Step, Wire, simulate
 from sma_nodes.errors import PeerTimeout, SmaError
-from sma_nodes.rig import Rig, run_graph
+from sma_nodes.ros.rig import Rig
+from sma_nodes.ros.runs import run_graph
 
 CONFIG = RunConfig(SquareWave(0.25, 1), Gains(1.1477, 0.4265, 1.346))
 
@@ -95,7 +96,7 @@ def test_invalid_start_parameters_end_the_node_with_one_line(domain, name, param
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-m", f"sma_nodes.nodes.{name}", "--ros-args", "-p",
+    out = subprocess.run([sys.executable, "-m", "sma_nodes", name, "--ros-args", "-p",
                           parameter], capture_output=True, text=True, timeout=60)
     lines = [line for line in out.stderr.splitlines() if "RTPS_TRANSPORT_SHM" not in line]
     assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr
@@ -185,7 +186,7 @@ def matched(status: dict, subscriptions: dict, publishers: dict) -> bool:
 def test_a_writer_must_name_every_reader_of_every_node():
     """``readers_matched``: each writer must have matched, by node, as many readers as each
     node reports having; a total met by other nodes' readers does not do."""
-    from sma_nodes.rig import readers_matched, unmatched_reader
+    from sma_nodes.ros.rig import readers_matched, unmatched_reader
 
     plant = {"node": "/r/plant", "reads": {"/r/current": 1},
              "readers": {"/r/clock": {"/r/controller": 2, "/r/reference": 1, "/r/recorder": 1}}}
@@ -214,7 +215,7 @@ def test_a_writer_names_the_readers_it_has_matched(ros, start_node):
     from std_srvs.srv import Trigger
 
     from sma_nodes.nodes.base import DATA_QOS
-    from sma_nodes.rig import readers_matched, sees_peers
+    from sma_nodes.ros.rig import readers_matched, sees_peers
 
     context, executor = ros
     start_node("plant", {"timeout": 30.0})

@@ -10,10 +10,7 @@ import numpy as np
 import pytest
 from commands import one_line_error, sma_rig
 
-from sma_nodes.core import FodSurface, Gains, RunConfig, SquareWave, Wire, simulate
-from sma_nodes.core.optimise import starting_points
-from sma_nodes.core.parallel import RunPool
-from sma_nodes.core.robust import (
+from sma_nodes.app.robust import (
     BandObjective,
     Member,
     Population,
@@ -23,8 +20,11 @@ from sma_nodes.core.robust import (
     robust_study,
     tail_mean,
 )
-from sma_nodes.core.tracking import ProgressBar, TrackedPool
+from sma_nodes.core import FodSurface, Gains, RunConfig, SquareWave, Wire, simulate
+from sma_nodes.core.optimise import starting_points
 from sma_nodes.core.wirefile import WireFile, save_wire
+from sma_nodes.engine.parallel import RunPool
+from sma_nodes.engine.tracking import ProgressBar, TrackedPool
 from sma_nodes.errors import SmaError
 
 CONFIG = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0))

@@ -14,7 +14,7 @@ import pytest
 from processes import stats
 
 from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, simulate
-from sma_nodes.rig import Rig
+from sma_nodes.ros.rig import Rig
 
 RUNS = int(os.environ.get("SMA_SOAK_RUNS", "30"))
 WARM_UP = max(3, min(20, RUNS // 5))  # first-use caches, DDS discovery, allocator pools

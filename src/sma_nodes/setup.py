@@ -4,15 +4,20 @@ that `ros2 run sma_nodes <exe>` finds them; `pip install -e` puts them on a virt
 from setuptools import find_packages, setup
 
 PACKAGE = "sma_nodes"
+# The package's executables, listed once: every console script starts in sma_nodes.__main__
+# (process lifetime first, then the target below, found through the entry-point group
+# "sma_nodes.executables"); the rig starts nodes as ``python -m sma_nodes NAME``.
 NODES = {
     "plant": "sma_nodes.nodes.plant:main",
     "controller": "sma_nodes.nodes.controller:main",
     "reference": "sma_nodes.nodes.reference:main",
     "recorder": "sma_nodes.nodes.recorder:main",
     "replay": "sma_nodes.nodes.replay:main",
-    "optimiser": "sma_nodes.nodes.optimiser:main",
+    "optimiser": "sma_nodes.app.optimiser_node:main",
     "exciter": "sma_nodes.nodes.exciter:main",
 }
+
+EXECUTABLES = {**NODES, "sma-rig": "sma_nodes.cli:main"}
 
 setup(
     name=PACKAGE,
@@ -32,7 +37,7 @@ setup(
     description="ROS 2 virtual actuator rig for an SMA wire: plant, PID, reference, optimiser.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [f"{name} = {target}" for name, target in NODES.items()]
-        + ["sma-rig = sma_nodes.cli:main"],
+        "console_scripts": [f"{name} = sma_nodes.__main__:main" for name in EXECUTABLES],
+        "sma_nodes.executables": [f"{name} = {target}" for name, target in EXECUTABLES.items()],
     },
 )

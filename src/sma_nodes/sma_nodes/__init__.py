@@ -1,8 +1,6 @@
-"""sma_nodes: a ROS 2 virtual actuator rig for a shape-memory-alloy wire (Chau, 2007)."""
+"""sma_nodes: a ROS 2 virtual actuator rig for a shape-memory-alloy wire (Chau, 2007).
 
-from sma_nodes import lifetime as _lifetime
+Importing the package (or any module of it) sets up nothing: the executables set up process
+lifetime themselves (``sma_nodes.__main__``)."""
 
 __version__ = "0.1.0"
-
-# in the package's own executables only: quiet signals during start-up, follow the parent
-_lifetime.on_start()

@@ -1,10 +1,9 @@
-"""Process lifetime, stdlib only (imported first by every executable of the package).
+"""Process lifetime, stdlib only (set up first by every executable of the package).
 
-* Start-up: from the first import of ``sma_nodes`` until the executable installs its own
-  handlers, SIGINT and SIGTERM end the process at once and quietly (no KeyboardInterrupt
-  traceback out of numpy's or rclpy's imports). Only in this package's own executables
-  (``sma-rig``, ``python -m sma_nodes...``, the node console scripts): a library import
-  leaves the host program's handlers alone.
+* Start-up: ``on_start()``, called by ``sma_nodes.__main__`` (every executable of the package)
+  before the executable's imports: until the executable installs its own handlers, SIGINT and
+  SIGTERM end the process at once and quietly (no KeyboardInterrupt traceback out of numpy's or
+  rclpy's imports). A library import of the package leaves the host program's handlers alone.
 * Commands: ``signals_as_exceptions()`` turns SIGINT and SIGTERM alike into ``Interrupted``
   (a KeyboardInterrupt), raised in the main thread, so ``with``/``finally`` blocks finish the
   bag and stop the nodes; exit status 128 + signal number (130, 143). Code that spins an
@@ -24,15 +23,12 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import sys
 import threading
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 LIFELINE_ENV = "SMA_NODES_LIFELINE"  # the fd number of the inherited read end
 LIFELINE_GRACE_S = 10.0  # after the parent is gone: SIGTERM, then this long to exit cleanly
-NODE_EXECUTABLES = ("plant", "controller", "reference", "recorder", "replay", "optimiser")
 
 
 class Interrupted(KeyboardInterrupt):
@@ -52,20 +48,6 @@ def exit_status(error: BaseException) -> int:
     return getattr(error, "status", 128 + signal.SIGINT)
 
 
-def executable() -> str | None:
-    """``cli`` or ``node`` if this process is one of the package's executables, else None."""
-    argv = getattr(sys, "orig_argv", sys.argv)
-    if "-m" in argv[:-1]:
-        module = argv[argv.index("-m") + 1]
-        if module in ("sma_nodes.cli", "sma_nodes"):
-            return "cli"
-        return "node" if module.startswith("sma_nodes.nodes.") else None
-    name = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
-    if name == "sma-rig":
-        return "cli"
-    return "node" if name in NODE_EXECUTABLES else None
-
-
 def _quiet_exit(status_of_signal: Callable[[int], int]) -> Callable:
     def handler(signum: int, _frame: object) -> None:
         # not SystemExit: raised inside an extension's import (numpy's) it comes out as an
@@ -76,10 +58,8 @@ def _quiet_exit(status_of_signal: Callable[[int], int]) -> Callable:
 
 
 def on_start() -> None:
-    """Called when ``sma_nodes`` is first imported: quiet start-up signals and the lifeline,
-    for the package's own executables only."""
-    kind = executable()
-    if kind is None or threading.current_thread() is not threading.main_thread():
+    """Called by every executable before its imports: quiet start-up signals and the lifeline."""
+    if threading.current_thread() is not threading.main_thread():
         return
     for signum in SIGNALS:  # 130 / 143, nodes and commands alike
         signal.signal(signum, _quiet_exit(lambda signum: 128 + signum))

@@ -24,13 +24,13 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 from scipy import optimize
 
-from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError
 
@@ -48,6 +48,13 @@ BASIN_APART = 0.2   # unit-cube distance between the points of different basins
 DE_POPULATION = 10   # scipy's popsize: members per dimension
 TPE_STARTUP = 20     # random trials before TPE models the cost
 CMA_START_STEP = 0.1  # CMA-ES's step (unit cube) about a given start
+
+
+class Pool(Protocol):
+    """What a search needs of a pool of workers (``engine.parallel.RunPool``, ``DaskPool``,
+    ``TrackedPool``): ``function`` over ``items``, results in order."""
+
+    def map(self, function: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]: ...
 
 
 @dataclass
@@ -187,7 +194,7 @@ class _Budget:
     best point kept (a search cut off by its budget still returns its best)."""
 
     def __init__(self, evaluate: Callable[[np.ndarray], float], space: SearchSpace,
-                 budget: int, pool: RunPool | None = None) -> None:
+                 budget: int, pool: Pool | None = None) -> None:
         self.evaluate, self.space, self.budget, self.pool = evaluate, space, budget, pool
         self.count = 0
         self.best_x: np.ndarray | None = None
@@ -322,7 +329,7 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
              starts: Sequence[np.ndarray], method: str = "nelder-mead",
              max_evaluations: int | None = None, seed: int | None = None,
              on_start: Callable[[StartResult], None] | None = None,
-             pool: RunPool | None = None) -> OptimiseResult:
+             pool: Pool | None = None) -> OptimiseResult:
     """The best point of ``space`` for ``evaluate``.
 
     ``nelder-mead``: a search from every start, ``max_evaluations`` each (fminsearch's 600 by

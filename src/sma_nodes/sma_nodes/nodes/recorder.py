@@ -29,7 +29,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from sma_nodes import topics
-from sma_nodes.bag import BagWriter
+from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import RunConfig
 from sma_nodes.core import controllers as registry
 from sma_nodes.errors import ParameterError, SmaError

@@ -16,7 +16,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from sma_nodes import topics
-from sma_nodes.bag import read_bag, timeline
+from sma_nodes.bags.reader import read_bag, timeline
 from sma_nodes.errors import ParameterError, SmaError
 from sma_nodes.nodes.base import DATA_QOS, RigNode, run_task
 

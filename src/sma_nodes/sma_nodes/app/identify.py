@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sma_nodes.bag_signals import read_record
+from sma_nodes.bags.signals import read_record
 from sma_nodes.core.identify import Identification, Noise, Record, identify
 from sma_nodes.core.wirefile import WireFile, save_wire
 from sma_nodes.errors import SmaError

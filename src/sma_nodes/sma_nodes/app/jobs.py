@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sma_nodes.app.optimise import OptimiseSettings, best_params, run_optimisation
 from sma_nodes.core import RunConfig, Step, simulate
 from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.thesis import thesis_row as _thesis_row
 from sma_nodes.files import check_new_file, check_new_folder, new_folder, open_new_file
-from sma_nodes.optimiser import OptimiseSettings, best_params, run_optimisation
 
 
 class CsvSink:
@@ -64,7 +64,7 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
         sinks.append(sink)
     try:
         if backend == "graph":
-            from sma_nodes.rig import run_graph
+            from sma_nodes.ros.runs import run_graph
 
             result = run_graph(config, bag=bag, executor=executor, timeout=timeout,
                                attach=attach, compose=compose)
@@ -73,7 +73,7 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
         else:
             writer = None
             if bag:
-                from sma_nodes.bag import BagWriter
+                from sma_nodes.bags.writer import BagWriter
 
                 writer = BagWriter(bag, config)
                 sinks.append(writer.write_chunk)
@@ -98,7 +98,7 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
 def evaluate_job(bag: str, **options) -> dict:
     """``sma-rig evaluate``: the costs of any rig's bag and what was inferred (``options``:
     those of ``bag.evaluate_bag``)."""
-    from sma_nodes.bag import evaluate_bag
+    from sma_nodes.bags.evaluate import evaluate_bag
 
     began = time.perf_counter()
     evaluation = evaluate_bag(bag, **options)
@@ -146,8 +146,8 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
     """Optimise one frequency in process, verify the optimum through the ROS graph with the
     run recorded to ``bag_dir``, evaluate that bag offline; report lines next to the thesis's
     row, and whether the graph run equals the in-process run (to 1e-12)."""
-    from sma_nodes.bag import evaluate_bag
-    from sma_nodes.rig import run_graph
+    from sma_nodes.bags.evaluate import evaluate_bag
+    from sma_nodes.ros.runs import run_graph
 
     name = settings.cost
     say(f"1. optimising {name.upper()} of {config.controller_name} for "
@@ -189,9 +189,9 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
 def external_run_job(config: RunConfig, namespace: str, spawn: bool = True,
                      bag: str | None = None, csv: str | None = None, executor: str = "events",
                      timeout: float = 10.0) -> dict:
-    """One run of a foreign controller node under ``namespace`` (``sma_nodes.external``):
+    """One run of a foreign controller node under ``namespace`` (``sma_nodes.ros.external``):
     the summary of every run, with the controller's name, latency and contract check."""
-    from sma_nodes.external import run_external
+    from sma_nodes.ros.external import run_external
 
     result = run_external(config, namespace, bag=bag, executor=executor, timeout=timeout,
                           spawn=spawn)
@@ -210,7 +210,7 @@ def tune_job(config: RunConfig, settings: OptimiseSettings, space, spawn: bool =
              report: Callable[[str], None] = lambda text: None) -> dict:
     """Tune a foreign controller's double parameters (``space``) through the graph; the
     summary: best parameters, cost, every start's result, the controller."""
-    from sma_nodes.optimiser import tune_external
+    from sma_nodes.app.optimise import tune_external
 
     result, best = tune_external(config, settings, space, spawn, report)
     return {"parameters": dict(zip(space.names, result.x.tolist())), "cost": result.cost,

@@ -22,7 +22,7 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from sma_nodes.core.parallel import RunPool
+from sma_nodes.engine.parallel import RunPool
 from sma_nodes.errors import ParameterError
 
 CLUSTER_FORMS = "local:N (a LocalCluster of N worker processes) or tcp://HOST:PORT"

@@ -58,7 +58,7 @@ from sma_nodes.core import RunConfig, RunResult
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
 from sma_nodes.nodes.base import DATA_QOS, float64_of, qualified_name, reads_of
-from sma_nodes.rig import Rig, RigClient
+from sma_nodes.ros.rig import Rig, RigClient
 
 EXTERNAL = "external"  # the --controller name of a foreign controller node
 CONTROLLER_RECORD = "sma_nodes.controller"  # the bag's metadata record of the contract check
@@ -527,7 +527,7 @@ class ExternalCost:
         self.best: tuple | None = None  # cost, parameters, Costs, the controller's report
 
     def __call__(self, x: np.ndarray) -> float:
-        from sma_nodes.bag import evaluate_bag
+        from sma_nodes.bags.evaluate import evaluate_bag
 
         self.count += 1
         parameters = dict(zip(self.space.names, (float(v) for v in x)))

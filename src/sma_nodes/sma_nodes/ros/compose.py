@@ -17,7 +17,7 @@ from sma_nodes.nodes.base import EXECUTORS, RigNode, compose
 from sma_nodes.nodes.controller import ControllerNode
 from sma_nodes.nodes.plant import PlantNode
 from sma_nodes.nodes.reference import ReferenceNode
-from sma_nodes.rig import Rig
+from sma_nodes.ros.rig import Rig
 
 COMPONENTS = {"plant": PlantNode, "controller": ControllerNode, "reference": ReferenceNode}
 

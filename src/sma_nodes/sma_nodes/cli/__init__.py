@@ -180,7 +180,7 @@ def check_attach(args: argparse.Namespace) -> None:
 def external_run(args: argparse.Namespace) -> tuple[RunConfig, str, bool]:
     """--controller external: the run's configuration (its controller is the foreign node;
     the PID's defaults stand in), the rig's namespace, whether to start plant and reference."""
-    from sma_nodes.external import DEFAULT_NAMESPACE
+    from sma_nodes.ros.external import DEFAULT_NAMESPACE
 
     if getattr(args, "backend", "graph") != "graph":
         raise UsageError("--controller external runs through the ROS graph: add --backend graph")
@@ -192,7 +192,7 @@ def external_run(args: argparse.Namespace) -> tuple[RunConfig, str, bool]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from sma_nodes.jobs import external_run_job, run_job
+    from sma_nodes.app.jobs import external_run_job, run_job
 
     check_attach(args)
     if args.controller == "external":
@@ -229,7 +229,7 @@ def format_costs(summary: dict) -> str:
 # ---------------------------------------------------------------- evaluate
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from sma_nodes.jobs import evaluate_job
+    from sma_nodes.app.jobs import evaluate_job
 
     summary = evaluate_job(args.bag, namespace=args.namespace,
                            reference_topic=args.reference_topic,
@@ -250,7 +250,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_recover(args: argparse.Namespace) -> int:
-    from sma_nodes.bag import recover_bag
+    from sma_nodes.bags.recover import recover_bag
 
     result = recover_bag(args.bag, args.out)
     if args.json:
@@ -263,7 +263,7 @@ def cmd_bag_recover(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_layout(args: argparse.Namespace) -> int:
-    from sma_nodes.foxglove import layout
+    from sma_nodes.bags.foxglove import layout
 
     text = layout(args.namespace)
     if args.out:
@@ -280,7 +280,7 @@ def cmd_bag_layout(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- optimise
 
 def optimise_settings(args: argparse.Namespace, config: RunConfig):
-    from sma_nodes.optimiser import OptimiseSettings, search_space
+    from sma_nodes.app.optimise import OptimiseSettings, search_space
 
     space = search_space(config, getattr(args, "bounds", None) or ())
     given = []
@@ -319,9 +319,9 @@ def tune_dimension(spec: str):
 
 def cmd_tune_external(args: argparse.Namespace) -> int:
     """optimise --controller external: tune the foreign node's parameters through the graph."""
+    from sma_nodes.app.jobs import tune_job
+    from sma_nodes.app.optimise import OptimiseSettings
     from sma_nodes.core.space import SearchSpace
-    from sma_nodes.jobs import tune_job
-    from sma_nodes.optimiser import OptimiseSettings
 
     config, namespace, spawn = external_run(args)
     if not args.tune:
@@ -358,7 +358,7 @@ def cmd_tune_external(args: argparse.Namespace) -> int:
 
 
 def cmd_optimise(args: argparse.Namespace) -> int:
-    from sma_nodes.jobs import optimise_job
+    from sma_nodes.app.jobs import optimise_job
 
     check_attach(args)
     if args.controller == "external":
@@ -400,9 +400,9 @@ def cmd_robust(args: argparse.Namespace) -> int:
     """A robust optimisation over a band of frequencies and a sampled wire population."""
     from dataclasses import asdict
 
-    from sma_nodes.core.robust import Population, RobustSettings, load_population, robust_study
-    from sma_nodes.core.tracking import study_pool
-    from sma_nodes.robust_report import format_table, plot_robust
+    from sma_nodes.app.reports import format_table, plot_robust
+    from sma_nodes.app.robust import Population, RobustSettings, load_population, robust_study
+    from sma_nodes.engine.tracking import study_pool
 
     if args.backend == "graph":
         raise UsageError("--frequencies/--population run in process or on --cluster, not "
@@ -443,9 +443,9 @@ def cmd_robust(args: argparse.Namespace) -> int:
 
 
 def compare_methods(args: argparse.Namespace, config: RunConfig) -> int:
+    from sma_nodes.app.optimise import run_comparison
+    from sma_nodes.app.reports import plot_comparison
     from sma_nodes.core.optimise import check_budget, check_method
-    from sma_nodes.optimiser import run_comparison
-    from sma_nodes.report import plot_comparison
 
     if args.backend != "inproc" or args.journal:
         raise UsageError("--compare runs in process: drop --backend graph and --journal")
@@ -492,7 +492,7 @@ def compare_methods(args: argparse.Namespace, config: RunConfig) -> int:
 def cmd_main(args: argparse.Namespace) -> int:
     """Optimise one frequency in process, verify the optimum through the ROS graph with the
     run recorded to bags/, evaluate that bag offline, print all next to the thesis's row."""
-    from sma_nodes.jobs import main_job
+    from sma_nodes.app.jobs import main_job
 
     config = config_from_args(args, with_controller=False)
     lines, agree = main_job(config, optimise_settings(args, config), args.bag_dir,
@@ -505,11 +505,11 @@ def cmd_main(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- study
 
 def cmd_study(args: argparse.Namespace) -> int:
-    from sma_nodes.core.study import run_study
-    from sma_nodes.report import write_report
+    from sma_nodes.app.reports import write_report
+    from sma_nodes.app.study import run_study
 
     e_star = dict.fromkeys(("j1", "j2", "j3"), args.e_star) if args.e_star else None
-    from sma_nodes.core.parallel import check_workers
+    from sma_nodes.engine.parallel import check_workers
 
     check_workers(args.workers)
     if not args.force:
@@ -524,7 +524,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     for name in names:
         controllers.get(name)
     model = config_from_args(args, with_controller=False) if args.wire_file else None
-    from sma_nodes.core.tracking import study_pool
+    from sma_nodes.engine.tracking import study_pool
 
     header = {"study": {"starts": args.starts, "seed": args.seed, "cycles": args.cycles,
                         "controllers": list(names), "wire": args.wire_file}}
@@ -582,7 +582,7 @@ def cmd_controllers(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- bench
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sma_nodes.bench import run_bench
+    from sma_nodes.app.bench import run_bench
 
     figures = run_bench(quick=args.quick,
                         log=(lambda *a: None) if args.json else
@@ -598,7 +598,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- replay
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from sma_nodes.bag import read_bag
+    from sma_nodes.bags.reader import read_bag
     from sma_nodes.nodes import replay
 
     read_bag(args.bag)  # a broken bag fails here, with its one-line message
@@ -617,9 +617,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- identify, excite
 
 def cmd_identify(args: argparse.Namespace) -> int:
+    from sma_nodes.app.identify import run_identify
     from sma_nodes.core.identify import Noise, parse_fit
     from sma_nodes.core.wirefile import WireFile, load_wire
-    from sma_nodes.identification import run_identify
 
     fit = parse_fit(args.fit)
     base = load_wire(args.wire) if args.wire else WireFile()
@@ -657,9 +657,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def cmd_excite(args: argparse.Namespace) -> int:
+    from sma_nodes.app.excite import run_excitation
     from sma_nodes.core.excitation import Excitation
     from sma_nodes.core.wirefile import load_wire
-    from sma_nodes.excite import run_excitation
 
     excitation = Excitation(duration=args.duration, seed=args.seed, hold_min=args.hold_min,
                             hold_max=args.hold_max, current_max=args.current_max)
@@ -932,7 +932,7 @@ def add_cluster_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def add_robust_arguments(parser: argparse.ArgumentParser) -> None:
-    from sma_nodes.core.robust import AGGREGATES, RISKS
+    from sma_nodes.app.robust import AGGREGATES, RISKS
 
     group = parser.add_argument_group("robust: a band of frequencies, a population of wires")
     group.add_argument("--frequencies", metavar="F1,F2,...",
@@ -1015,7 +1015,7 @@ def cmd_rig(args: argparse.Namespace) -> int:
 
 
 def cmd_realtime(args: argparse.Namespace) -> int:
-    from sma_nodes.rig import run_realtime
+    from sma_nodes.ros.runs import run_realtime
 
     if args.attach:
         raise UsageError("--realtime starts its own nodes: it cannot --attach")

@@ -36,7 +36,7 @@ print(json.dumps({"steps": result.steps, "wall_time_s": result.wall_time_s,
 
 _PLAIN = """
 import json, sys, time
-from sma_nodes.bench import controller_config
+from sma_nodes.app.bench import controller_config
 from sma_nodes.core import simulate
 from sma_nodes.core.kernel import HAVE_NUMBA
 figures = {"compiled": HAVE_NUMBA}
@@ -77,8 +77,8 @@ def best_time(function, repeat: int) -> float:
 def run_bench(quick: bool = False, log=print) -> dict:
     from sma_nodes.core import controllers as registry
     from sma_nodes.core.kernel import HAVE_NUMBA
-    from sma_nodes.core.parallel import RunPool, default_workers
     from sma_nodes.core.simulate import RunCost
+    from sma_nodes.engine.parallel import RunPool, default_workers
 
     figures: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                                 f"Python {platform.python_version()}", "numba": HAVE_NUMBA,
@@ -128,7 +128,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
     figures.update(_graph_figures(log))
     figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
     if not quick:
-        from sma_nodes.core.study import run_study
+        from sma_nodes.app.study import run_study
 
         study = run_study()
         figures.update(study_wall_s=study.wall_time_s, study_runs=study.runs)
@@ -150,8 +150,8 @@ def run_bench(quick: bool = False, log=print) -> dict:
 def _cluster_figures(cost, workers: int, log) -> dict:
     """Runs/s on the local pool and on a Dask LocalCluster of as many worker processes, the
     same 240 runs measured alternately (best of 2 each), both engines started and warm."""
-    from sma_nodes.core.cluster import DaskPool
-    from sma_nodes.core.parallel import RunPool
+    from sma_nodes.engine.cluster import DaskPool
+    from sma_nodes.engine.parallel import RunPool
 
     grid = [Gains(1.0 + 0.05 * k, 0.5, 0.1 * (k % 7)) for k in range(240)]
     best = {"pool": float("inf"), "cluster": float("inf")}
@@ -171,7 +171,8 @@ def _cluster_figures(cost, workers: int, log) -> dict:
 
 
 def _bag_figures(log) -> dict:
-    from sma_nodes.bag import BagWriter, read_bag
+    from sma_nodes.bags.reader import read_bag
+    from sma_nodes.bags.writer import BagWriter
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench"
@@ -194,8 +195,8 @@ def _graph_figures(log) -> dict:
     """Lockstep steps/s through the graph - node processes with either executor, and the
     composed rig - next to the bare rclpy round trip measured in the same run (a lockstep
     step is five messages, so the round trip bounds it)."""
-    from sma_nodes.compose import ComposedRig
-    from sma_nodes.rig import Rig
+    from sma_nodes.ros.compose import ComposedRig
+    from sma_nodes.ros.rig import Rig
 
     figures = {}
     config = RunConfig(SquareWave(0.25, 4), Gains(1.1477, 0.4265, 1.346))  # 8,800 steps
@@ -241,7 +242,7 @@ def _realtime_figures(log, seconds: float) -> dict:
     """``seconds`` of a 1 kHz realtime run through the node processes, paced by the plant's
     timing thread and by an rclpy timer, and the composed rig with the timing thread."""
     from sma_nodes.core import Scheme, Step
-    from sma_nodes.rig import run_realtime
+    from sma_nodes.ros.runs import run_realtime
 
     config = RunConfig(Step(seconds), SCALAR.gains, Scheme("fd", dt=1e-3))
     figures = {}

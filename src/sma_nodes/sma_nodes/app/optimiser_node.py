@@ -15,6 +15,7 @@ import json
 
 from std_msgs.msg import String
 
+from sma_nodes.app.optimise import BACKENDS, OptimiseSettings, best_params, run_optimisation
 from sma_nodes.core import RunConfig
 from sma_nodes.core import controllers as registry
 from sma_nodes.core.costs import COSTS
@@ -23,7 +24,6 @@ from sma_nodes.core.simulate import CONTROLLER
 from sma_nodes.errors import ParameterError
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import STATUS_QOS, Interrupted, RigNode, run_task
-from sma_nodes.optimiser import BACKENDS, OptimiseSettings, best_params, run_optimisation
 
 
 class OptimiserNode(RigNode):

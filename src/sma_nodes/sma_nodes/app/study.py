@@ -24,12 +24,12 @@ from sma_nodes.core import controllers as registry
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.optimise import StartResult, check_method, initial_points, optimise
-from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.schedule import Scheme
 from sma_nodes.core.simulate import RunConfig, RunCost, simulate
 from sma_nodes.core.thesis import TABLES, at_most_printed
+from sma_nodes.engine.parallel import RunPool
 
 E_STAR = {"j1": 0.5, "j2": 0.05, "j3": 0.05}  # default e* of the bandwidth, per cost
 

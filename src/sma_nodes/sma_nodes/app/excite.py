@@ -60,7 +60,7 @@ def run_excitation(excitation: Excitation, bag: str | Path, dt: float = 0.01,
     """Run ``excitation`` through the graph (plant, exciter, reference node processes and the
     in-process recorder), record it to ``bag``, and compare it with the in-process open loop."""
     from sma_nodes.nodes.exciter import exciter_parameters
-    from sma_nodes.rig import Rig
+    from sma_nodes.ros.rig import Rig
 
     bag = Path(bag)
     if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):

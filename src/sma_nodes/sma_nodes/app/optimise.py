@@ -15,9 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sma_nodes.app.compare import Comparison, compare
 from sma_nodes.core import ControllerParams, RunConfig
-from sma_nodes.core.cluster import make_pool
-from sma_nodes.core.compare import Comparison, compare
 from sma_nodes.core.optimise import (
     OptimiseResult,
     check_budget,
@@ -25,9 +24,10 @@ from sma_nodes.core.optimise import (
     initial_points,
     optimise,
 )
-from sma_nodes.core.parallel import RunPool, check_workers
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.core.space import SearchSpace
+from sma_nodes.engine.cluster import make_pool
+from sma_nodes.engine.parallel import RunPool, check_workers
 from sma_nodes.errors import ParameterError
 
 BACKENDS = ("inproc", "graph")
@@ -125,7 +125,7 @@ class GraphCost:
         self.count = 0
 
     def __call__(self, x) -> float:
-        from sma_nodes.bag import evaluate_bag
+        from sma_nodes.bags.evaluate import evaluate_bag
 
         self.count += 1
         bag = self.bag_dir / f"evaluation_{self.count:05d}"  # refused if it exists: never
@@ -155,7 +155,7 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
     with ExitStack() as stack:
         pool = journal = None
         if settings.journal:  # a journal of another optimisation is refused before any start
-            from sma_nodes.journal import JournalCost
+            from sma_nodes.engine.journal import JournalCost
 
             header = {"cost": settings.cost, "controller": config.controller_name,
                       "parameters": list(space.names), "config": config.describe(),
@@ -167,7 +167,7 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
             stack.callback(journal.close)
         if settings.backend == "graph":
             from sma_nodes.files import new_folder, remove_if_empty
-            from sma_nodes.rig import make_rig
+            from sma_nodes.ros.runs import make_rig
 
             attach = settings.rig_namespace is not None
             rig = stack.enter_context(make_rig(config, settings.compose,
@@ -204,7 +204,7 @@ def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSp
     optimiser, starts (``settings.given``, then seeded random ones) and seed as for a
     registered controller. Returns the result and, of its best run: e_n, the controller's
     report, the bag folder."""
-    from sma_nodes.external import ExternalCost, ExternalRig
+    from sma_nodes.ros.external import ExternalCost, ExternalRig
 
     starts = initial_points(space, settings.method, settings.starts, settings.seed,
                             settings.given)

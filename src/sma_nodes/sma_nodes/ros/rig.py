@@ -28,7 +28,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sma_nodes import lifetime, topics
-from sma_nodes.bag import BagWriter
+from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import ControllerParams, CostAccumulator, RunConfig, RunResult, Trajectory
 from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import BagError, ParameterError, PeerTimeout, SmaError
@@ -51,7 +51,7 @@ class Rig:
     """Three node processes under a private namespace plus an in-process client/recorder.
 
     Subclasses change which nodes it starts (``nodes``) and how it drives a run
-    (``make_client``): ``sma_nodes.external.ExternalRig`` runs a foreign controller."""
+    (``make_client``): ``sma_nodes.ros.external.ExternalRig`` runs a foreign controller."""
 
     nodes: tuple[str, ...] = NODES  # the node processes it starts (and resets, and watches)
 
@@ -132,7 +132,7 @@ class Rig:
             self._spawn(name, {**parameters[name], "executor": executor}, module)
 
     def _spawn(self, name: str, parameters: dict, module: str | None = None) -> None:
-        command = [sys.executable, "-m", f"sma_nodes.nodes.{module or name}", "--ros-args",
+        command = [sys.executable, "-m", "sma_nodes", module or name, "--ros-args",
                    "-r", f"__ns:={self.namespace}", "-r", f"{topics.CLOCK}:={self.clock_topic}",
                    "--log-level", "warn"]
         if module not in (None, name):
@@ -607,37 +607,3 @@ class RigClient:
             self.drop_recorder()
         self.executor.shutdown()
         self.node.destroy_node()
-
-
-def make_rig(config: RunConfig, compose: bool = False, **options) -> Rig:
-    """A process rig, or (``compose``) a composed one (``compose.ComposedRig``)."""
-    if compose:
-        if options.get("spawn") is False:
-            raise SmaError("--attach runs on nodes started elsewhere: it cannot --compose")
-        from sma_nodes.compose import ComposedRig
-
-        return ComposedRig(config, **options)
-    return Rig(config, **options)
-
-
-def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",
-              timeout: float = 10.0, attach: str | None = None,
-              compose: bool = False) -> RunResult:
-    """One run through the ROS graph, recorded to ``bag`` if given: on three node processes
-    started for it, on the nodes already running under the namespace ``attach``, or
-    (``compose``) on the nodes built in this process."""
-    if bag is not None:
-        check_new_folder(bag, "bag")  # before any node starts
-    with make_rig(config, compose, executor=executor, timeout=timeout, namespace=attach,
-                  spawn=attach is None) as rig:
-        return rig.run(bag=bag)
-
-
-def run_realtime(config: RunConfig, bag: str | Path, timing: str = "thread",
-                 priority: int = 0, executor: str = "events", timeout: float = 10.0,
-                 compose: bool = False) -> dict:
-    """One realtime run of ``config``'s reference (nodes on the wall clock, the plant paced by
-    ``timing``), recorded to ``bag``: the plant's period statistics."""
-    with make_rig(config, compose, executor=executor, timeout=timeout, mode="realtime",
-                  timing=timing, priority=priority) as rig:
-        return rig.run_realtime(bag=bag)

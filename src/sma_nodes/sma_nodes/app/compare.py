@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sma_nodes.core.optimise import check_budget, check_method, initial_points, optimise
-from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.space import SearchSpace
+from sma_nodes.engine.parallel import RunPool
 from sma_nodes.errors import ParameterError
 
 

@@ -1,0 +1,44 @@
+"""The run entry points: one run through the graph (lockstep) or on the wall clock (realtime),
+on a process rig or a composed one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sma_nodes.core import RunConfig, RunResult
+from sma_nodes.errors import SmaError
+from sma_nodes.files import check_new_folder
+from sma_nodes.ros.compose import ComposedRig
+from sma_nodes.ros.rig import Rig
+
+
+def make_rig(config: RunConfig, compose: bool = False, **options) -> Rig:
+    """A process rig, or (``compose``) a composed one (``compose.ComposedRig``)."""
+    if compose:
+        if options.get("spawn") is False:
+            raise SmaError("--attach runs on nodes started elsewhere: it cannot --compose")
+        return ComposedRig(config, **options)
+    return Rig(config, **options)
+
+
+def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",
+              timeout: float = 10.0, attach: str | None = None,
+              compose: bool = False) -> RunResult:
+    """One run through the ROS graph, recorded to ``bag`` if given: on three node processes
+    started for it, on the nodes already running under the namespace ``attach``, or
+    (``compose``) on the nodes built in this process."""
+    if bag is not None:
+        check_new_folder(bag, "bag")  # before any node starts
+    with make_rig(config, compose, executor=executor, timeout=timeout, namespace=attach,
+                  spawn=attach is None) as rig:
+        return rig.run(bag=bag)
+
+
+def run_realtime(config: RunConfig, bag: str | Path, timing: str = "thread",
+                 priority: int = 0, executor: str = "events", timeout: float = 10.0,
+                 compose: bool = False) -> dict:
+    """One realtime run of ``config``'s reference (nodes on the wall clock, the plant paced by
+    ``timing``), recorded to ``bag``: the plant's period statistics."""
+    with make_rig(config, compose, executor=executor, timeout=timeout, mode="realtime",
+                  timing=timing, priority=priority) as rig:
+        return rig.run_realtime(bag=bag)
