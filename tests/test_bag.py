@@ -109,7 +109,7 @@ def test_killed_writer_leaves_its_complete_chunks_readable(tmp_path):
     """A writer that dies mid-run (no summary, no footer): every complete chunk is read; the
     loss is at most the chunk being filled plus the cut one."""
     code = ("import os, sys\n"
-            "from sma_nodes.bag import BagWriter\n"
+            "from sma_nodes.bags.writer import BagWriter\n"
             "from sma_nodes.core import Gains, RunConfig, SquareWave, simulate\n"
             "config = RunConfig(SquareWave(0.125, 2), Gains(5.3877, 4.577, 5.1752))\n"
             "writer = BagWriter(sys.argv[1], config, chunk_size=16 * 1024)\n"

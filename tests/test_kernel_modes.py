@@ -55,7 +55,7 @@ def test_core_imports_without_ros():
     code = ("import sys, json\n"
             "for name in ('rclpy', 'std_msgs', 'rosgraph_msgs', 'std_srvs'):\n"
             "    sys.modules[name] = None\n"
-            "import sma_nodes.core, sma_nodes.bag, sma_nodes.cli\n"
+            "import sma_nodes.core, sma_nodes.bags.reader, sma_nodes.bags.writer, sma_nodes.cli\n"
             "loaded = [m for m, v in sys.modules.items() if v and m.startswith('rcl')]\n"
             "json.dump(sorted(loaded), sys.stdout)")
     assert run_python(code) == []

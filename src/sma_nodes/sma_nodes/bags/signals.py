@@ -3,7 +3,7 @@
 storage, split into several files, compressed, under any namespace, grid- or receipt-stamped.
 
 Read with ``rosbags.highlevel.AnyReader`` (a well-kept reader of every rosbag2 storage and
-message type) rather than ``sma_nodes.bag``'s bulk MCAP decoder, which reads this project's own
+message type) rather than ``bags.reader``'s bulk MCAP decoder, which reads this project's own
 MCAP runs fast but not other writers' storage. 12-byte little-endian CDR payloads (a
 ``std_msgs/Float64``) are decoded in bulk with numpy, any other message through rosbags with
 its ``data`` field. ROS-free.
