@@ -136,6 +136,38 @@ def test_a_toy_controller_on_the_command_line(toy_path):
                    "--kp is not a parameter of sliding-mode")
 
 
+def test_a_controller_of_another_package_is_found_through_its_entry_point(tmp_path,
+                                                                          monkeypatch):
+    """A package that names its module in the entry-point group ``sma_nodes.controllers`` (a
+    dist-info folder on the path, as pip installs one) is found without ``--plugin``: listed,
+    and run by name."""
+    site = tmp_path / "site"
+    info = site / "toy_package-1.0.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: toy-package\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[sma_nodes.controllers]\ntoy = toy_controller\n")
+    (site / "toy_controller.py").write_text((TESTS / "toy_controller.py").read_text())
+    monkeypatch.setenv("PYTHONPATH", str(site))
+    listed = json.loads(sma_rig("controllers", "--json").stdout)["controllers"]
+    assert [c["name"] for c in listed] == ["pid", "sliding-mode", "inverse-pid", "toy-p"]
+    out = sma_rig("simulate", "--controller", "toy-p", "--set", "gain=0.3", "--bias", "0.2",
+                  "--frequency", "0.5", "--cycles", "1", "--json")
+    assert json.loads(out.stdout)["j1"] == simulate(toy_config()).costs.j1
+
+
+@pytest.mark.parametrize(("source", "fragment"), [
+    ("raise RuntimeError('boom')", "failed while it was imported (RuntimeError: boom)"),
+    ("import sys\nsys.exit(3)", "exited (status 3) while it was imported"),
+    ("def (", "failed while it was imported (SyntaxError"),
+    ((TESTS / "toy_controller.py").read_text().replace('"toy-p"', '"pid"'),
+     "controller = 'pid': is registered by sma_nodes.core.controllers.pid already"),
+])
+def test_a_plugin_that_fails_is_refused_in_one_line(tmp_path, monkeypatch, source, fragment):
+    (tmp_path / "bad_plugin.py").write_text(source)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    one_line_error(sma_rig("--plugin", "bad_plugin", "controllers", ok=False), fragment)
+
+
 def test_every_controller_and_a_custom_model_through_the_graph(domain, toy_path, tmp_path):
     """sliding-mode, inverse-pid (whose node gets the model as parameters) and the toy, on a
     non-default wire and FOD surface, through the graph equal the in-process runs to 1e-12."""

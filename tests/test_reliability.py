@@ -42,8 +42,8 @@ def assert_one_line(status_lines, fragment: str) -> None:
 # ---------------------------------------------------------------- bad input: one line, status 2
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["optimise", "--start", "1,2"], "--start 1,2: pid takes KP,KI,KD"),
-    (["optimise", "--start", "1,x,2"], "--start 1,x,2: pid takes KP,KI,KD"),
+    (["optimise", "--start", "1,2"], "--start = '1,2': takes KP,KI,KD"),
+    (["optimise", "--start", "1,x,2"], "--start = '1,x,2': takes KP,KI,KD"),
     (["optimise", "--start", "1,2,-3"], "--start kd = -3.0: must be in [0, 1000]"),
     (["optimise", "--max-evaluations", "0"], "max_evaluations = 0: must be a whole number >= 1"),
     (["optimise", "--starts", "0"], "starts = 0: must be a whole number >= 1"),
@@ -308,7 +308,7 @@ def test_a_node_signalled_while_it_starts_exits_cleanly(start_node):
 
 def test_subprocess_sample_of_bad_options():
     """The real console script: exit status 2, one line (the rest are tested in process)."""
-    one_line_error(sma_rig("optimise", "--start", "1,2", ok=False), "--start 1,2")
+    one_line_error(sma_rig("optimise", "--start", "1,2", ok=False), "--start = '1,2'")
     one_line_error(sma_rig("optimise", "--workers", "-1", ok=False), "workers = -1")
 
 

@@ -15,7 +15,7 @@ from sma_nodes.errors import ParameterError
 
 @pytest.mark.parametrize("controller", ["pid", "sliding-mode", "inverse-pid"])
 def test_cli_options_and_ros_descriptors_come_from_the_same_declarations(controller):
-    from sma_nodes.cli import add_run_arguments
+    from sma_nodes.cli.parser import add_run_arguments
     from sma_nodes.nodes.base import descriptor_of
 
     parser = argparse.ArgumentParser()

@@ -15,6 +15,11 @@ class ParameterError(SmaError, ValueError):
         super().__init__(f"{field} = {value!r}: {reason}")
 
 
+class UsageError(SmaError, ValueError):
+    """A command's arguments do not fit together, or name something that is not there (exit
+    status 2 on the command line)."""
+
+
 class BagError(SmaError):
     """A bag is missing, truncated, corrupt, not MCAP, or lacks a topic that is needed."""
 

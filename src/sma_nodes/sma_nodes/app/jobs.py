@@ -1,21 +1,58 @@
 """What the commands do, below the CLI (which only parses and prints): one run (in process or
 through the graph) with its CSV and bag sinks, a bag's evaluation, an optimisation with its
-summary next to the thesis's row, and the main job (optimise, verify through the graph with a
-bag, evaluate the bag). Each returns plain data (JSON-able summaries, report lines)."""
+summary next to the thesis's row, the main job (optimise, verify through the graph with a bag,
+evaluate the bag), a comparison of methods, the study, robust tuning and identification. Each
+checks what it will write before any work, and returns plain data (JSON-able summaries, report
+lines)."""
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from sma_nodes.app.optimise import OptimiseSettings, best_params, run_optimisation
+from sma_nodes.app.identify import IdentifyRun, run_identify
+from sma_nodes.app.optimise import (
+    OptimiseSettings,
+    best_params,
+    run_comparison,
+    run_optimisation,
+    tune_external,
+)
+from sma_nodes.app.reports import plot_comparison, plot_robust, write_report
+from sma_nodes.app.robust import (
+    Population,
+    RobustResult,
+    RobustSettings,
+    load_population,
+    robust_study,
+)
+from sma_nodes.app.study import run_study
+from sma_nodes.bags.evaluate import evaluate_bag
+from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import RunConfig, Step, simulate
+from sma_nodes.core import controllers as registry
 from sma_nodes.core.controllers.pid import Gains
+from sma_nodes.core.identify import Noise, parse_fit
+from sma_nodes.core.optimise import check_budget, check_method
 from sma_nodes.core.thesis import thesis_row as _thesis_row
-from sma_nodes.files import check_new_file, check_new_folder, new_folder, open_new_file
+from sma_nodes.core.wirefile import WireFile, load_wire
+from sma_nodes.engine.parallel import check_workers
+from sma_nodes.engine.tracking import study_pool
+from sma_nodes.errors import UsageError
+from sma_nodes.files import (
+    check_new_file,
+    check_new_folder,
+    new_folder,
+    open_new_file,
+    remove_if_empty,
+)
+from sma_nodes.ros.external import run_external
+from sma_nodes.ros.runs import run_graph
 
 
 class CsvSink:
@@ -64,8 +101,6 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
         sinks.append(sink)
     try:
         if backend == "graph":
-            from sma_nodes.ros.runs import run_graph
-
             result = run_graph(config, bag=bag, executor=executor, timeout=timeout,
                                attach=attach, compose=compose)
             if sink:
@@ -73,8 +108,6 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
         else:
             writer = None
             if bag:
-                from sma_nodes.bags.writer import BagWriter
-
                 writer = BagWriter(bag, config)
                 sinks.append(writer.write_chunk)
             try:
@@ -98,8 +131,6 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
 def evaluate_job(bag: str, **options) -> dict:
     """``sma-rig evaluate``: the costs of any rig's bag and what was inferred (``options``:
     those of ``bag.evaluate_bag``)."""
-    from sma_nodes.bags.evaluate import evaluate_bag
-
     began = time.perf_counter()
     evaluation = evaluate_bag(bag, **options)
     wall = time.perf_counter() - began
@@ -146,9 +177,6 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
     """Optimise one frequency in process, verify the optimum through the ROS graph with the
     run recorded to ``bag_dir``, evaluate that bag offline; report lines next to the thesis's
     row, and whether the graph run equals the in-process run (to 1e-12)."""
-    from sma_nodes.bags.evaluate import evaluate_bag
-    from sma_nodes.ros.runs import run_graph
-
     name = settings.cost
     say(f"1. optimising {name.upper()} of {config.controller_name} for "
         f"{config.reference.describe()} ({settings.starts} starts, seed {settings.seed}, "
@@ -191,8 +219,6 @@ def external_run_job(config: RunConfig, namespace: str, spawn: bool = True,
                      timeout: float = 10.0) -> dict:
     """One run of a foreign controller node under ``namespace`` (``sma_nodes.ros.external``):
     the summary of every run, with the controller's name, latency and contract check."""
-    from sma_nodes.ros.external import run_external
-
     result = run_external(config, namespace, bag=bag, executor=executor, timeout=timeout,
                           spawn=spawn)
     if csv:
@@ -210,8 +236,6 @@ def tune_job(config: RunConfig, settings: OptimiseSettings, space, spawn: bool =
              report: Callable[[str], None] = lambda text: None) -> dict:
     """Tune a foreign controller's double parameters (``space``) through the graph; the
     summary: best parameters, cost, every start's result, the controller."""
-    from sma_nodes.app.optimise import tune_external
-
     result, best = tune_external(config, settings, space, spawn, report)
     return {"parameters": dict(zip(space.names, result.x.tolist())), "cost": result.cost,
             "normalized": best["normalized"], "evaluations": result.evaluations,
@@ -222,3 +246,112 @@ def tune_job(config: RunConfig, settings: OptimiseSettings, space, spawn: bool =
                         "evaluations": r.evaluations, "converged": r.converged}
                        for r in result.starts],
             "bags": best["bags"]}
+
+
+@contextlib.contextmanager
+def new_run_folder(root: str | Path, pattern: str) -> Iterator[Path]:
+    """A new folder ``root/<pattern with the time>`` for one run; removed again if the run
+    fails before writing anything into it."""
+    folder = new_folder(root, time.strftime(pattern))
+    try:
+        yield folder
+    except BaseException:
+        remove_if_empty(folder)
+        raise
+
+
+def compare_job(config: RunConfig, settings: OptimiseSettings, methods: Sequence[str],
+                seeds: int, budget: int, plot: str | None, force: bool = False,
+                say: Callable[[str], None] = lambda text: None) -> dict:
+    """``optimise --compare``: every method on one problem, ``seeds`` seeds, at most ``budget``
+    runs each; e_n against runs plotted to ``plot`` (default ``compare_<cost>.png``)."""
+    if settings.backend != "inproc" or settings.journal:
+        raise UsageError("--compare runs in process: drop --backend graph and --journal")
+    methods = tuple(check_method(m) for m in methods)
+    check_budget(seeds, "seeds")
+    check_budget(budget, "budget")
+    path = Path(plot or f"compare_{settings.cost}.png")
+    if path.exists() and not force:
+        raise UsageError(f"--plot {path} exists: choose another file or add --force")
+    say(f"comparing {', '.join(methods)} on {settings.cost.upper()} ({config.controller_name}): "
+        f"{seeds} seeds x at most {budget} runs each")
+    comparison = run_comparison(config, settings, methods, seeds, budget)
+    reference = config.reference
+    plot_comparison(comparison, path, title=f"{settings.cost.upper()}, " + (
+        f"{reference.frequency:g} Hz, {reference.cycles} cycles"
+        if hasattr(reference, "cycles") else "step"))
+    return {**comparison.summary(), "cost_function": settings.cost,
+            "controller": config.controller_name, "plot": str(path),
+            "reference": reference.describe()}
+
+
+def robust_job(config: RunConfig, settings: RobustSettings, population: str | None = None,
+               cluster: str | None = None, workers: int | None = None,
+               journal: str | None = None, plot: str | None = None,
+               progress: bool = True) -> tuple[dict, RobustResult]:
+    """A robust optimisation over a band of frequencies and a sampled wire population
+    (``population``: its file, default the thesis's tolerances), journaled and plotted."""
+    if plot and Path(plot).exists():
+        raise UsageError(f"--plot {plot} exists: not overwritten (choose another path)")
+    if config.reference.kind != "square":
+        raise UsageError("--frequencies/--population need a square wave, not a step")
+    wires = load_population(population) if population else Population()
+    # the journal is of one problem; more (or other) starts reuse the searches it holds
+    problem = {k: v for k, v in asdict(settings).items() if k not in ("starts", "given",
+                                                                      "compare")}
+    header = {"settings": problem, "config": config.describe(),
+              "population": wires.describe()}
+    with study_pool(cluster, workers, journal, header, progress=progress) as pool:
+        result = robust_study(config, settings, wires, pool)
+        reused = pool.reused
+    summary = {**result.summary(), "reused_from_journal": reused}
+    if plot:
+        summary["plot"] = str(plot_robust(result, plot))
+    return summary, result
+
+
+def study_job(out: str, force: bool = False, starts: int = 8, seed: int = 1, cycles: int = 5,
+              e_star: float | None = None, controllers: Sequence[str] = ("pid",),
+              wire_file: str | None = None, method: str = "nelder-mead",
+              max_evaluations: int | None = None, cluster: str | None = None,
+              workers: int | None = None, journal: str | None = None,
+              progress: bool = True) -> dict:
+    """``sma-rig study``: Tables 6.1-6.3 re-optimised for each controller, cross-evaluated,
+    bandwidths, and the report written to ``out`` (new or empty unless ``force``)."""
+    check_workers(workers)
+    if not force:
+        check_new_folder(out, "--out")
+    if not controllers or len(set(controllers)) != len(controllers):
+        raise UsageError(f"--controllers {','.join(controllers)}: a comma-separated list of "
+                         "distinct controllers")
+    for name in controllers:
+        registry.get(name)
+    model = load_wire(wire_file) if wire_file else None
+    header = {"study": {"starts": starts, "seed": seed, "cycles": cycles,
+                        "controllers": list(controllers), "wire": wire_file}}
+    with study_pool(cluster, workers, journal, header, progress=progress) as pool:
+        study = run_study(starts=starts, seed=seed, cycles=cycles,
+                          e_star=dict.fromkeys(("j1", "j2", "j3"), e_star) if e_star else None,
+                          controllers=tuple(controllers), pool=pool, method=method,
+                          max_evaluations=max_evaluations,
+                          wire=model.wire if model else None,
+                          surface=model.surface if model else None)
+    report = write_report(study, Path(out), cycles=cycles)
+    pid = study.rows_of("pid")
+    return {"report": str(report), "method": study.method, "wall_time_s": study.wall_time_s,
+            "runs": study.runs, "rows": len(study.rows), "controllers": list(controllers),
+            "pid_rows": len(pid), "meets_bar": all(r.meets_bar for r in pid),
+            "beats_printed": sum(r.beats_printed for r in pid),
+            "bandwidth": {cost: {n: c["bandwidth"] for n, c in study.comparison(cost).items()}
+                          for cost in study.frequencies}}
+
+
+def identify_job(bags: Sequence[str], fit: str | None, wire: str | None = None,
+                 noise: Noise | None = None, **options) -> tuple[dict, IdentifyRun]:
+    """``sma-rig identify``: the fit of ``bags`` (``options``: those of ``run_identify``) and
+    its summary; the wire file and plots are written only if the fit converged."""
+    done = run_identify(bags, parse_fit(fit), base=load_wire(wire) if wire else WireFile(),
+                        noise=noise, **options)
+    return {**done.result.summary(), "bags": [str(b) for b in bags],
+            "out": str(done.wire_path) if done.wire_path else None,
+            "report": [str(p) for p in done.report]}, done

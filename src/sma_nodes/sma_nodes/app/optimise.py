@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +61,16 @@ class OptimiseSettings:
                 or self.starts < 1):
             raise ParameterError("starts", self.starts, "must be a whole number >= 1")
         check_workers(self.workers)
+
+    @classmethod
+    def from_options(cls, space: SearchSpace, start: Sequence = (), /,
+                     **options: object) -> OptimiseSettings:
+        """The one way settings are made from option values (the CLI's arguments, the
+        optimiser node's parameters), by field name; other names are ignored. ``start``: the
+        given starting points as ``SearchSpace.points`` takes them."""
+        names = {f.name for f in fields(cls)} - {"given", "space"}
+        return cls(given=space.points(start or (), "--start"), space=space,
+                   **{name: value for name, value in options.items() if name in names})
 
 
 def best_params(config: RunConfig, x) -> ControllerParams:

@@ -21,9 +21,8 @@ from sma_nodes.core import controllers as registry
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.optimise import METHODS
 from sma_nodes.core.simulate import CONTROLLER
-from sma_nodes.errors import ParameterError
 from sma_nodes.nodes import config
-from sma_nodes.nodes.base import STATUS_QOS, Interrupted, RigNode, run_task
+from sma_nodes.nodes.base import STATUS_QOS, JobStopped, RigNode, run_task
 
 
 class OptimiserNode(RigNode):
@@ -64,20 +63,10 @@ class OptimiserNode(RigNode):
                          config.limits_from(values))
 
     def settings(self, values: dict) -> OptimiseSettings:
-        space = registry.get(values["controller"]).space()
-        flat = list(values["start"])
-        n = space.size
-        if flat != [0.0] and len(flat) % n:
-            raise ParameterError("start", flat, f"needs groups of {n} values "
-                                 f"({','.join(space.names)})")
-        given = [] if flat == [0.0] else [space.check(flat[k:k + n])
-                                          for k in range(0, len(flat), n)]
-        return OptimiseSettings(
-            cost=values["cost"], starts=values["starts"], seed=values["seed"], given=given,
-            method=values["method"], max_evaluations=values["max_evaluations"] or None,
-            backend=values["backend"], journal=values["journal"] or None,
-            bag_dir=values["bag_dir"], timeout=values["timeout"],
-            rig_namespace=values["rig_namespace"])
+        return OptimiseSettings.from_options(
+            registry.get(values["controller"]).space(), values["start"],
+            **{**values, "max_evaluations": values["max_evaluations"] or None,
+               "journal": values["journal"] or None})
 
     def optimise(self, stop) -> dict:
         values = self.current_values()
@@ -85,7 +74,7 @@ class OptimiserNode(RigNode):
 
         def on_update(progress: dict) -> None:
             if stop.done():
-                raise Interrupted("interrupted; the journal keeps the evaluations done so far")
+                raise JobStopped("interrupted; the journal keeps the evaluations done so far")
             self.progress_pub.publish(String(data=json.dumps(progress)))
 
         self.set_state("running", f"optimising {values['cost']}")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sma_nodes.app.robust import Controller, RobustResult
+from sma_nodes.app.robust import RobustOptimum, RobustResult
 from sma_nodes.app.study import StudyResult
 from sma_nodes.core import FodSurface, RunConfig, SquareWave, Wire, simulate
 
@@ -301,7 +301,7 @@ def plot_comparison(comparison, path: Path, title: str = "") -> Path:
 
 # ---------------------------------------------------------------- robust tuning
 
-def _gains(controller: Controller) -> str:
+def _gains(controller: RobustOptimum) -> str:
     return ", ".join(f"{v:.5g}" for v in controller.x)
 
 

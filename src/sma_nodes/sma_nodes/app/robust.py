@@ -388,7 +388,7 @@ class RobustSettings:
 
 
 @dataclass
-class Controller:
+class RobustOptimum:
     """One optimum and its e_n over the whole population and band."""
 
     name: str
@@ -413,9 +413,9 @@ class RobustResult:
     settings: RobustSettings
     population: str
     objective: BandObjective
-    robust: Controller
-    nominal: Controller | None
-    per_frequency: list[Controller]
+    robust: RobustOptimum
+    nominal: RobustOptimum | None
+    per_frequency: list[RobustOptimum]
     runs: int
     wall_time_s: float
 
@@ -473,11 +473,11 @@ def robust_study(config: RunConfig, settings: RobustSettings,
                               settings.aggregate, settings.weights, settings.risk)
     runs = 0
 
-    def optimum(name: str, target: BandObjective) -> Controller:
+    def optimum(name: str, target: BandObjective) -> RobustOptimum:
         nonlocal runs
         x, cost, evaluations = search(target, settings, _phase(pool, name))
         runs += evaluations * target.runs_per_evaluation
-        return Controller(name, x, cost, evaluations)
+        return RobustOptimum(name, x, cost, evaluations)
 
     robust = optimum("robust", objective)
     nominal, per_frequency = None, []

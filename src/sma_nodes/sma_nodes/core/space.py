@@ -133,6 +133,29 @@ class SearchSpace:
                                      f"must be in [{d.low:g}, {d.high:g}]")
         return values
 
+    def points(self, given: Sequence, what: str = "--start") -> list[np.ndarray]:
+        """Given starting points, each checked by ``check``: ``X1,X2,...`` texts, one point
+        each (the CLI's ``--start``), or numbers, whole points one after another in one flat
+        list (the optimiser node's ``start`` parameter; ``[0.0]`` or ``[]`` for none)."""
+        names = ",".join(n.upper() for n in self.names)
+        if any(isinstance(item, str) for item in given):
+            found = []
+            for text in given:
+                try:
+                    point = [float(v) for v in str(text).split(",")]
+                except ValueError:
+                    point = []
+                if len(point) != self.size:
+                    raise ParameterError(what, text, f"takes {names}")
+                found.append(self.check(point, what))
+            return found
+        flat = [float(v) for v in given]
+        if flat in ([], [0.0]):
+            return []
+        if len(flat) % self.size:
+            raise ParameterError(what, flat, f"needs groups of {self.size} values ({names})")
+        return [self.check(flat[k:k + self.size], what) for k in range(0, len(flat), self.size)]
+
     def with_bounds(self, name: str, low: float, high: float) -> SearchSpace:
         """This space with the dimension ``name`` searched over [low, high] instead, within its
         declared bounds (its scale kept; random starts stay inside the new bounds)."""

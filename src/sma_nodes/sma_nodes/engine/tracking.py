@@ -16,7 +16,6 @@ from __future__ import annotations
 import base64
 import dataclasses
 import hashlib
-import json
 import pickle
 import sys
 import threading
@@ -27,7 +26,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from sma_nodes.errors import SmaError
+from sma_nodes.engine.journal import Journal
 
 
 def canonical(value: Any) -> Any:
@@ -135,6 +134,20 @@ class ProgressBar:
         self.stream.flush()
 
 
+STALE = object()  # a journaled result that this code cannot load: its task runs again
+
+
+def task_entry(entry: Any) -> tuple[str, Any] | None:
+    """A study's entries, ``{"key": digest, "result": base64 pickle}``."""
+    if not isinstance(entry, dict) or set(entry) != {"key", "result"}:
+        return None
+    try:
+        return entry["key"], pickle.loads(base64.b64decode(entry["result"]))
+    except (ValueError, TypeError, pickle.UnpicklingError, EOFError, AttributeError,
+            ImportError):
+        return entry["key"], STALE  # of older code
+
+
 class TrackedPool:
     """A pool whose maps are journaled (``journal``) and shown (``progress``)."""
 
@@ -145,30 +158,11 @@ class TrackedPool:
         self.label = "tasks"
         self.known: dict[str, Any] = {}
         self.reused = 0
-        self._file = None
-        if journal is None:
-            return
-        path = Path(journal)
-        header = json.loads(json.dumps(header or {}))  # compare as stored
-        if path.exists() and path.stat().st_size:
-            lines = path.read_text(encoding="utf-8").splitlines()
-            try:
-                first = json.loads(lines[0])
-            except json.JSONDecodeError:
-                first = None
-            if not isinstance(first, dict) or first.get("header") != header:
-                raise SmaError(f"{path}: journal of another study; use a new journal file")
-            for line in lines[1:]:
-                try:
-                    entry = json.loads(line)
-                    self.known[entry["key"]] = pickle.loads(base64.b64decode(entry["result"]))
-                except (json.JSONDecodeError, KeyError, ValueError, pickle.UnpicklingError,
-                        EOFError, AttributeError, ImportError):
-                    continue  # a line cut short by a stop (or of older code): run it again
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps({"header": header}) + "\n", encoding="utf-8")
-        self._file = open(path, "a", encoding="utf-8")  # noqa: SIM115 - closed by close()
+        self.journal = None
+        if journal is not None:
+            self.journal = Journal(journal, header or {}, task_entry, what="study")
+            self.known = {key: value for key, value in self.journal.entries.items()
+                          if value is not STALE}
 
     @property
     def workers(self) -> int:
@@ -196,19 +190,18 @@ class TrackedPool:
                 continue
             result = next(results)
             self.known[key] = result
-            if self._file:
+            if self.journal:
                 data = base64.b64encode(pickle.dumps(result, protocol=4)).decode()
-                self._file.write(json.dumps({"key": key, "result": data}) + "\n")
-                self._file.flush()
+                self.journal.append({"key": key, "result": data})
             if self.progress:
                 self.progress.advance(task_runs(function, result))
             yield result
 
     def close(self) -> None:
         """Close the journal and the wrapped pool."""
-        if self._file:
-            self._file.close()
-            self._file = None
+        if self.journal:
+            self.journal.close()
+            self.journal = None
         if self.pool is not None:
             self.pool.close()
         if self.progress:

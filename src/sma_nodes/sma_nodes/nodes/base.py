@@ -224,7 +224,7 @@ class RigNode(Node):
         run under load) blocks a write for its max_blocking_time (100 ms), then fails it unsent
         and rclpy raises RuntimeError. The topic contract is to hold the publisher back rather
         than lose or fail a sample, so the write is tried again until it goes: unless the node
-        is shutting down, a signal stops it (Interrupted) or nothing could be sent for
+        is shutting down, a signal stops it (JobStopped) or nothing could be sent for
         ``HOLD_BACK_S`` (a subscriber that takes nothing: SmaError naming the topic).
         """
         held = None
@@ -240,7 +240,7 @@ class RigNode(Node):
                 self.warn_once("held back", f"{publisher.topic_name}: a subscriber is a whole "
                                "history behind; publishing is held back until it catches up")
             if self.stopping is not None and self.stopping.done():
-                raise Interrupted(f"stopped while {publisher.topic_name} was held back")
+                raise JobStopped(f"stopped while {publisher.topic_name} was held back")
             if time.monotonic() - held > HOLD_BACK_S:
                 raise SmaError(f"{publisher.topic_name}: no sample could be sent for "
                                f"{HOLD_BACK_S:.0f} s: a subscriber takes none")
@@ -397,7 +397,7 @@ def install_signal_handlers() -> rclpy.task.Future:
     return done
 
 
-class Interrupted(SmaError):
+class JobStopped(SmaError):
     """SIGINT/SIGTERM ended a node's job early (exit status 130)."""
 
 
@@ -416,7 +416,7 @@ def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
         return body(node, stop) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
-    except Interrupted as error:
+    except JobStopped as error:
         print(f"{label}: {error}", file=sys.stderr)
         return 128 + (stop.result() if stop.done() else signal.SIGINT)
     except SmaError as error:

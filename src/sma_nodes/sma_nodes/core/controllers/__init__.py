@@ -15,9 +15,13 @@ optimiser, the journal and the study take any registered controller by name. A c
 needs the plant model (``inverse-pid``) gets the wire and surface through ``pack`` into its
 parameter array - it never imports the plant.
 
-The registry is filled by importing the modules listed in ``BUILT_IN``; a controller from
-elsewhere registers itself when its module is imported (``sma-rig --plugin MODULE``, the
-node's ``plugins`` parameter).
+The registry is filled by importing the modules listed in ``BUILT_IN``, then every module that
+an installed package names in the entry-point group ``sma_nodes.controllers`` (as ros2_control
+finds controllers by plugin name: ``[options.entry_points] sma_nodes.controllers = my_pid =
+my_package.my_pid`` in the other package's setup.cfg); a module can also be named at run time
+(``sma-rig --plugin MODULE``, the node's ``plugins`` parameter). A plug-in that fails to import,
+exits while imported or registers a name that another module registered is refused with one
+line naming it.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
+from importlib.metadata import entry_points
 from typing import ClassVar
 
 import numpy as np
@@ -32,9 +37,10 @@ import numpy as np
 from sma_nodes.core.params import FodSurface, Wire, _Validated
 from sma_nodes.core.schema import Spec, specs
 from sma_nodes.core.space import Dimension, SearchSpace
-from sma_nodes.errors import ParameterError
+from sma_nodes.errors import ParameterError, SmaError
 
 BUILT_IN = ("pid", "sliding_mode", "inverse_pid")
+ENTRY_POINTS = "sma_nodes.controllers"  # other packages' controller modules
 
 
 @dataclass(frozen=True)
@@ -132,10 +138,15 @@ _loaded = False
 
 
 def register(spec: ControllerSpec) -> ControllerSpec:
-    """Add a controller to the registry (its module calls this once, at import)."""
+    """Add a controller to the registry (its module calls this once, at import). A name that
+    another module registered is refused: a plug-in never replaces a controller silently."""
     if spec.params.controller != spec.name:
         raise ParameterError(f"{spec.params.__name__}.controller", spec.params.controller,
                              f"must name its controller {spec.name!r}")
+    known = REGISTRY.get(spec.name)
+    if known is not None and known.module != spec.module:
+        raise ParameterError("controller", spec.name, f"is registered by {known.module} "
+                             f"already: {spec.module or 'a plug-in'} must choose another name")
     REGISTRY[spec.name] = spec
     return spec
 
@@ -146,14 +157,27 @@ def _load_built_in() -> None:
         _loaded = True
         for module in BUILT_IN:
             importlib.import_module(f"{__name__}.{module}")
+        for point in entry_points(group=ENTRY_POINTS):
+            load_plugin(point.module, f"entry point {point.name} = ")
 
 
-def load_plugin(module: str) -> None:
-    """Import a module that registers controllers (``--plugin``)."""
+def load_plugin(module: str, named: str = "") -> None:
+    """Import a module that registers controllers (``--plugin``, an entry point): whatever
+    goes wrong while it is imported becomes one ParameterError naming it."""
+    _load_built_in()
+    what = f"{named}{module}"
     try:
         importlib.import_module(module)
+    except SmaError:
+        raise
     except ImportError as error:
-        raise ParameterError("plugin", module, f"cannot be imported ({error})") from None
+        raise ParameterError("plugin", what, f"cannot be imported ({error})") from None
+    except SystemExit as error:
+        raise ParameterError("plugin", what, f"exited (status {error.code}) while it was "
+                             "imported") from None
+    except Exception as error:
+        raise ParameterError("plugin", what, "failed while it was imported "
+                             f"({type(error).__name__}: {error})") from None
 
 
 def names() -> tuple[str, ...]:
