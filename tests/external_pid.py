@@ -1,5 +1,5 @@
 """A PID controller for the sma_nodes rig written as a user would write one: plain rclpy, no
-sma_nodes import - only the rig's lockstep contract (README, "Foreign controllers").
+sma_nodes import - only the rig's lockstep contract (docs/foreign-controllers.md).
 
 * subscribes ``reference`` and ``contraction`` (std_msgs/Float64) and ``/clock`` (the sample
   times; run it with ``-r /clock:=/NS/clock``), all reliable, keep-all, volatile;

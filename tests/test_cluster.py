@@ -130,7 +130,7 @@ def _free_port() -> int:
 
 
 def test_a_cluster_started_with_dasks_own_commands_runs_the_cli(tmp_path):
-    """README's several-machine recipe on one machine: ``dask scheduler``, ``dask worker``,
+    """docs/robust.md's several-machine recipe on one machine: ``dask scheduler``, ``dask worker``,
     then ``sma-rig optimise --cluster tcp://...`` gives the local pool's answer."""
     import json
     import shutil

@@ -2,7 +2,7 @@
 the runner itself) at a seeded random moment of the run. Every run ends within a bound, names
 what died, leaves no process behind and leaves a bag that can be read.
 
-``SMA_FAULT_KILLS`` kills per process (default 1; the README's figures: 3).
+``SMA_FAULT_KILLS`` kills per process (default 1; benchmarks/README.md's figures: 3).
 ``SMA_FAULT_SEED`` the seed (default 12).
 """
 

@@ -8,7 +8,7 @@ values a user types (garbage, nan, ±inf, overflow, negative, zero, empty); the 
 In process through ``sma_nodes.cli.main`` for speed, with a subprocess sample for the real
 console script's exit status.
 
-``SMA_FUZZ_EXAMPLES`` examples per command (default 60; the README's figures: 300).
+``SMA_FUZZ_EXAMPLES`` examples per command (default 60; benchmarks/README.md's figures: 300).
 """
 
 from __future__ import annotations

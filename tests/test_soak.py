@@ -2,7 +2,7 @@
 controller, reference) grows in resident memory, open files or threads beyond the bounds
 below, and every run equals the in-process core for its gains (hence a fresh run) exactly.
 
-``SMA_SOAK_RUNS`` runs (default 30; the issue's and README's figure: 1,000).
+``SMA_SOAK_RUNS`` runs (default 30; the issue's and benchmarks/README.md's figure: 1,000).
 """
 
 from __future__ import annotations

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import struct
 
+import yaml
+
 FLOAT64 = "std_msgs/msg/Float64"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 
@@ -101,7 +103,6 @@ def qos_profiles(profile: dict) -> list[dict]:
 
 def qos_yaml(profile: dict) -> str:
     """The same as the YAML string that MCAP channel metadata ``offered_qos_profiles`` holds."""
-    import yaml
 
     return yaml.safe_dump(qos_profiles(profile), sort_keys=False)
 

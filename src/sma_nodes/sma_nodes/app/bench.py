@@ -5,13 +5,29 @@ from __future__ import annotations
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from sma_nodes.core import Gains, RunConfig, SquareWave, simulate
+import rclpy
+from std_msgs.msg import Float64
+
+from sma_nodes.app.study import run_study
+from sma_nodes.bags.reader import read_bag
+from sma_nodes.bags.writer import BagWriter
+from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, Step, simulate
+from sma_nodes.core import controllers as registry
+from sma_nodes.core.kernel import HAVE_NUMBA
+from sma_nodes.core.simulate import RunCost
+from sma_nodes.engine.cluster import DaskPool
+from sma_nodes.engine.parallel import RunPool, default_workers
+from sma_nodes.nodes.base import DATA_QOS, make_executor
+from sma_nodes.ros.compose import ComposedRig
+from sma_nodes.ros.rig import Rig
+from sma_nodes.ros.runs import run_realtime
 
 SCALAR = RunConfig(SquareWave(0.05, 5), Gains(7.9383, 4.4434, 2.0528))  # Table 6.2, 0.05 Hz
 
@@ -54,7 +70,6 @@ print(json.dumps(figures))
 
 def controller_config(name: str) -> RunConfig:
     """The scalar run with controller ``name`` (its default parameters; PID: Table 6.2's)."""
-    from sma_nodes.core import controllers as registry
 
     return SCALAR if name == "pid" else SCALAR.with_controller(registry.get(name).params())
 
@@ -75,10 +90,6 @@ def best_time(function, repeat: int) -> float:
 
 
 def run_bench(quick: bool = False, log=print) -> dict:
-    from sma_nodes.core import controllers as registry
-    from sma_nodes.core.kernel import HAVE_NUMBA
-    from sma_nodes.core.simulate import RunCost
-    from sma_nodes.engine.parallel import RunPool, default_workers
 
     figures: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                                 f"Python {platform.python_version()}", "numba": HAVE_NUMBA,
@@ -128,7 +139,6 @@ def run_bench(quick: bool = False, log=print) -> dict:
     figures.update(_graph_figures(log))
     figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
     if not quick:
-        from sma_nodes.app.study import run_study
 
         study = run_study()
         figures.update(study_wall_s=study.wall_time_s, study_runs=study.runs)
@@ -150,8 +160,6 @@ def run_bench(quick: bool = False, log=print) -> dict:
 def _cluster_figures(cost, workers: int, log) -> dict:
     """Runs/s on the local pool and on a Dask LocalCluster of as many worker processes, the
     same 240 runs measured alternately (best of 2 each), both engines started and warm."""
-    from sma_nodes.engine.cluster import DaskPool
-    from sma_nodes.engine.parallel import RunPool
 
     grid = [Gains(1.0 + 0.05 * k, 0.5, 0.1 * (k % 7)) for k in range(240)]
     best = {"pool": float("inf"), "cluster": float("inf")}
@@ -171,8 +179,6 @@ def _cluster_figures(cost, workers: int, log) -> dict:
 
 
 def _bag_figures(log) -> dict:
-    from sma_nodes.bags.reader import read_bag
-    from sma_nodes.bags.writer import BagWriter
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench"
@@ -195,8 +201,6 @@ def _graph_figures(log) -> dict:
     """Lockstep steps/s through the graph - node processes with either executor, and the
     composed rig - next to the bare rclpy round trip measured in the same run (a lockstep
     step is five messages, so the round trip bounds it)."""
-    from sma_nodes.ros.compose import ComposedRig
-    from sma_nodes.ros.rig import Rig
 
     figures = {}
     config = RunConfig(SquareWave(0.25, 4), Gains(1.1477, 0.4265, 1.346))  # 8,800 steps
@@ -241,8 +245,6 @@ def _cpu_seconds(rig) -> dict[str, float]:
 def _realtime_figures(log, seconds: float) -> dict:
     """``seconds`` of a 1 kHz realtime run through the node processes, paced by the plant's
     timing thread and by an rclpy timer, and the composed rig with the timing thread."""
-    from sma_nodes.core import Scheme, Step
-    from sma_nodes.ros.runs import run_realtime
 
     config = RunConfig(Step(seconds), SCALAR.gains, Scheme("fd", dt=1e-3))
     figures = {}
@@ -288,11 +290,8 @@ def pingpong(count: int = 5000, composed: bool = False, timeout: float = 60.0) -
     """Round trips per second of one raw Float64 each way between two rclpy nodes (events
     executor, the rig's QoS): in two processes, or (``composed``) in this one. The bound of
     a lockstep rig, whose step is five such messages."""
-    import signal
 
-    import rclpy
 
-    from sma_nodes.nodes.base import DATA_QOS, make_executor
 
     namespace = f"/pingpong_{os.getpid()}_{time.monotonic_ns()}"
     context = rclpy.Context()
@@ -302,7 +301,6 @@ def pingpong(count: int = 5000, composed: bool = False, timeout: float = 60.0) -
         node = rclpy.create_node("ping", namespace=namespace, context=context)
         executor = make_executor("events", context)
         executor.add_node(node)
-        from std_msgs.msg import Float64
 
         if composed:
             other = rclpy.create_node("echo", namespace=namespace, context=context)

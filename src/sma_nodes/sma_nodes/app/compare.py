@@ -13,6 +13,7 @@ search's best cost is within ``tolerance`` of it.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -73,7 +74,6 @@ class _Run:
     max_evaluations: int | None
 
     def __call__(self, item: tuple[str, int]) -> Trace:
-        import time
 
         method, seed = item
         traced = _Traced(self.evaluate, self.budget)

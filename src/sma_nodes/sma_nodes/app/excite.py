@@ -22,6 +22,8 @@ from sma_nodes.core.excitation import Excitation
 from sma_nodes.core.identify import simulate_open_loop
 from sma_nodes.core.wirefile import WireFile
 from sma_nodes.errors import BagError
+from sma_nodes.nodes.exciter import exciter_parameters
+from sma_nodes.ros.rig import Rig
 
 EQUAL = 1e-12
 
@@ -59,8 +61,6 @@ def run_excitation(excitation: Excitation, bag: str | Path, dt: float = 0.01,
                    progress: Callable[[str], None] = lambda _text: None) -> ExciteRun:
     """Run ``excitation`` through the graph (plant, exciter, reference node processes and the
     in-process recorder), record it to ``bag``, and compare it with the in-process open loop."""
-    from sma_nodes.nodes.exciter import exciter_parameters
-    from sma_nodes.ros.rig import Rig
 
     bag = Path(bag)
     if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_nodes.app.compare import Comparison, compare
+from sma_nodes.bags.evaluate import evaluate_bag
 from sma_nodes.core import ControllerParams, RunConfig
 from sma_nodes.core.optimise import (
     OptimiseResult,
@@ -27,8 +28,10 @@ from sma_nodes.core.optimise import (
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.engine.cluster import make_pool
+from sma_nodes.engine.journal import JournalCost
 from sma_nodes.engine.parallel import RunPool, check_workers
 from sma_nodes.errors import ParameterError
+from sma_nodes.files import new_folder, remove_if_empty
 
 BACKENDS = ("inproc", "graph")
 
@@ -135,7 +138,6 @@ class GraphCost:
         self.count = 0
 
     def __call__(self, x) -> float:
-        from sma_nodes.bags.evaluate import evaluate_bag
 
         self.count += 1
         bag = self.bag_dir / f"evaluation_{self.count:05d}"  # refused if it exists: never
@@ -165,7 +167,6 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
     with ExitStack() as stack:
         pool = journal = None
         if settings.journal:  # a journal of another optimisation is refused before any start
-            from sma_nodes.engine.journal import JournalCost
 
             header = {"cost": settings.cost, "controller": config.controller_name,
                       "parameters": list(space.names), "config": config.describe(),
@@ -176,7 +177,8 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
             journal = JournalCost(None, settings.journal, header, on_evaluation=progress)
             stack.callback(journal.close)
         if settings.backend == "graph":
-            from sma_nodes.files import new_folder, remove_if_empty
+            # deferred: the graph backend loads rclpy and Fast DDS (~0.8 s); the in-process
+            # optimisation and every command that only builds settings must not
             from sma_nodes.ros.runs import make_rig
 
             attach = settings.rig_namespace is not None
@@ -214,7 +216,7 @@ def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSp
     optimiser, starts (``settings.given``, then seeded random ones) and seed as for a
     registered controller. Returns the result and, of its best run: e_n, the controller's
     report, the bag folder."""
-    from sma_nodes.ros.external import ExternalCost, ExternalRig
+    from sma_nodes.ros.external import ExternalCost, ExternalRig  # deferred: see GraphCost
 
     starts = initial_points(space, settings.method, settings.starts, settings.seed,
                             settings.given)

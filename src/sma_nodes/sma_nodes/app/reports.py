@@ -5,6 +5,8 @@ landscape), written to a folder with the numbers as JSON."""
 from __future__ import annotations
 
 import json
+import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,20 @@ import numpy as np
 from sma_nodes.app.robust import RobustOptimum, RobustResult
 from sma_nodes.app.study import StudyResult
 from sma_nodes.core import FodSurface, RunConfig, SquareWave, Wire, simulate
+from sma_nodes.core.identify import Identification, Record
+from sma_nodes.errors import SmaError
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend, imported when a plot is drawn: it costs about
+    0.5 s at start-up, which the commands that draw nothing do not pay."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    return plt
 
 TITLES = {"j1": "J1 (output tracking, Fig. 6.1)", "j2": "J2 (point tracking, Fig. 6.15)",
           "j3": "J3 (spread tracking, Fig. 6.22)"}
@@ -42,10 +58,7 @@ def method_sentence(study: StudyResult) -> str:
 
 
 def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     out.mkdir(parents=True, exist_ok=True)
     lines = ["# Study: the thesis's Tables 6.1-6.3 re-optimised on this model", "",
@@ -269,10 +282,7 @@ def _plot_landscape(plt, landscape: dict, path: Path) -> None:
 def plot_comparison(comparison, path: Path, title: str = "") -> Path:
     """Best e_n so far against runs spent, per method: the median over seeds as a line, the
     spread (min to max over seeds) shaded, the best known optimum and its tolerance dotted."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     runs = np.arange(1, comparison.budget + 1)
@@ -332,11 +342,7 @@ def format_table(result: RobustResult) -> str:
 
 def plot_robust(result: RobustResult, path: str | Path) -> Path:
     """PNG: e_n against frequency (log axis), median line and min..max band over the wires."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import matplotlib.ticker
+    plt = pyplot()
 
     path = Path(path)
     band = np.asarray(result.objective.frequencies)
@@ -359,7 +365,7 @@ def plot_robust(result: RobustResult, path: str | Path) -> Path:
                       label="per-frequency optima, at their frequency" if i == 0 else None)
     axes.set_xscale("log")
     axes.set_xticks(band, [f"{f:g}" for f in band])
-    axes.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    axes.xaxis.set_minor_formatter(plt.matplotlib.ticker.NullFormatter())
     axes.set_xlabel("frequency (Hz)")
     axes.set_ylabel(f"e_n ({result.settings.cost.upper()})")
     axes.set_title(f"{len(result.objective.members)} wires: {result.population}", fontsize=8)
@@ -370,3 +376,72 @@ def plot_robust(result: RobustResult, path: str | Path) -> Path:
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return path
+
+
+# ---------------------------------------------------------------- identification
+
+def _stem(index: int, bag: str) -> str:
+    name = Path(str(bag).rstrip("/")).name or "bag"
+    return f"{index + 1:02d}_{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}"
+
+
+def report_files(bags: Sequence[str | Path]) -> list[Path]:
+    """The file names the report writes (relative to its folder)."""
+    return [Path(f"{_stem(k, b)}_{kind}.png") for k, b in enumerate(bags)
+            for kind in ("time", "loops")]
+
+
+def check_report_folder(out: Path, bags: Sequence[str | Path]) -> None:
+    """Refuse a folder that already holds a file the report would write."""
+    taken = [str(out / f) for f in report_files(bags) if (out / f).exists()]
+    if taken:
+        raise SmaError(f"{taken[0]} exists: not overwritten (choose another --report folder)")
+
+
+def write_identify_report(result: Identification, records: list[Record], out: Path) -> list[Path]:
+    plt = pyplot()
+
+    check_report_folder(out, [r.name for r in records])
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for k, (record, (y, temperature)) in enumerate(zip(records, result.predictions)):
+        stem = _stem(k, record.name)
+        t = record.t_ns * 1e-9
+        rows = 3 if record.temperature is not None else 2
+        figure, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), sharex=True)
+        axes[0].plot(t, record.contraction, lw=0.6, color="0.55", label="measured")
+        axes[0].plot(t, y, lw=0.9, color="C0", label="fitted model")
+        axes[0].set_ylabel("contraction (mm)")
+        axes[0].legend(loc="upper right", fontsize=8)
+        rms = result.residual_rms
+        axes[0].set_title(f"{record.name}: residual RMS {rms['contraction']:.4g} mm"
+                          + (f", {rms['temperature']:.4g} °C" if "temperature" in rms else ""))
+        if record.temperature is not None:
+            axes[1].plot(t, record.temperature, lw=0.6, color="0.55", label="measured")
+        axes[1].plot(t, temperature, lw=0.9, color="C3", label="fitted model")
+        axes[1].set_ylabel("temperature (°C)")
+        axes[1].legend(loc="upper right", fontsize=8)
+        axes[-1].step(t, record.current, where="post", lw=0.8, color="C2")
+        axes[-1].set_ylabel("current (A)")
+        axes[-1].set_xlabel("time (s)")
+        figure.tight_layout()
+        written.append(out / f"{stem}_time.png")
+        figure.savefig(written[-1], dpi=110)
+        plt.close(figure)
+
+        figure, axis = plt.subplots(figsize=(6, 5))
+        measured_t = record.temperature if record.temperature is not None else temperature
+        axis.plot(measured_t, record.contraction, lw=0.5, color="0.55",
+                  label="measured" if record.temperature is not None
+                  else "measured contraction (model temperature)")
+        axis.plot(temperature, y, lw=0.9, color="C0", label="fitted model")
+        axis.set_xlabel("temperature (°C)")
+        axis.set_ylabel("contraction (mm)")
+        axis.set_title("temperature-contraction loops")
+        axis.legend(loc="upper left", fontsize=8)
+        axis.grid(alpha=0.3)
+        figure.tight_layout()
+        written.append(out / f"{stem}_loops.png")
+        figure.savefig(written[-1], dpi=110)
+        plt.close(figure)
+    return written

@@ -35,6 +35,7 @@ Every bad entry is refused with one line naming the file, the entry and the valu
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -43,10 +44,11 @@ import numpy as np
 
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.costs import COSTS
-from sma_nodes.core.optimise import check_budget, check_method
+from sma_nodes.core.optimise import check_budget, check_method, initial_points, optimise
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave
 from sma_nodes.core.simulate import RunConfig, simulate
+from sma_nodes.core.wirefile import load_wire, read_yaml
 from sma_nodes.errors import ParameterError, SmaError
 
 AGGREGATES = ("mean", "max", "weighted")
@@ -186,7 +188,6 @@ def standard_error_tolerances(path: str, errors: object) -> tuple[Tolerance, ...
 
 def load_population(path: str | Path) -> Population:
     """A population file, or a wire file whose fit has standard errors (see the module doc)."""
-    from sma_nodes.core.wirefile import load_wire, read_yaml
 
     path = Path(path)
     document = read_yaml(path, "population file")
@@ -449,7 +450,6 @@ def _phase(pool, label: str):
 def search(objective: BandObjective, settings: RobustSettings, pool=None) -> tuple:
     """(x, cost, evaluations) of the multi-start search (the optimiser's API; the one call
     that depends on its signature)."""
-    from sma_nodes.core.optimise import initial_points, optimise
 
     space = objective.config.space()
     starts = initial_points(space, settings.method, settings.starts, settings.seed,
@@ -464,7 +464,6 @@ def robust_study(config: RunConfig, settings: RobustSettings,
     """The robust optimum over the band and ``settings.samples`` wires of ``population``;
     with ``compare`` also the nominal band optimum (the base wire only) and the per-frequency
     optima (base wire, one frequency each), every one evaluated on the whole population."""
-    import time
 
     began = time.perf_counter()
     population = population or Population()

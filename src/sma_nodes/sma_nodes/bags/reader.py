@@ -260,12 +260,12 @@ class _Scanner:
         compressed = body.blob("<Q")
         try:
             if compression == "zstd":
-                import zstandard
+                import zstandard  # deferred: optional, for compressed chunks only
 
                 records = zstandard.ZstdDecompressor().decompress(compressed,
                                                                   max_output_size=size)
             elif compression == "lz4":
-                import lz4.frame
+                import lz4.frame  # deferred: optional, for compressed chunks only
 
                 records = lz4.frame.decompress(compressed)
             elif compression == "":
@@ -417,7 +417,7 @@ def read_bag(path: str | Path, allow_truncated: bool = False, via_rosbags: bool 
 def _read_rosbags(label: Path, folder: Path, files: list[Path], storage: str) -> Bag:
     """Other writers' storage through ``rosbags`` (a well-kept rosbag2 reader): SQLite3
     (Humble/Iron's default), file- or message-compressed bags."""
-    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2 import Reader  # deferred: only other writers' bags need rosbags
     from rosbags.rosbag2.errors import ReaderError
 
     if not (folder / "metadata.yaml").is_file():

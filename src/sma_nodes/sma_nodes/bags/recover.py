@@ -6,6 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import yaml
+from mcap.records import Channel as ChannelRecord
+from mcap.records import Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
 
 from sma_nodes import __version__, topics
 from sma_nodes.bags.metadata import (
@@ -27,11 +31,6 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> dict:
     lost is at most the chunk the writer was filling (``CHUNK_BYTES`` of messages, uncompressed)
     and the torn record after it. The source is left untouched; ``out`` (default
     ``<bag>_recovered``) must not exist."""
-    from mcap.reader import make_reader  # noqa: F401 - fails early if mcap is missing
-    from mcap.records import Channel as ChannelRecord
-    from mcap.records import Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap.writer import CompressionType, Writer
 
     folder, files, info = bag_files(path)
     if any(f.suffix != ".mcap" for f in files):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_nodes import topics
+from sma_nodes.core.identify import pair_streams
 from sma_nodes.errors import BagError
 
 SIGNAL_TOPICS = (topics.CURRENT, topics.CONTRACTION, topics.TEMPERATURE)
@@ -40,6 +41,8 @@ def read_signals(path: str | Path, namespace: str | None = None,
     on the topic's last name component, or exactly ``<namespace>/<key>`` when a namespace is
     given). A missing ``current`` or ``contraction``, several candidates for one key, or an
     unreadable bag raise BagError with one line."""
+    # deferred: rosbags' readers and type store take ~0.1-0.4 s to import; our own bags are
+    # read without them
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
@@ -106,7 +109,6 @@ def _values(reader, payloads: list[bytes], msgtype: str, topic: str) -> np.ndarr
 
 def read_record(path: str | Path, namespace: str | None = None, grid: str = "auto"):
     """The bag's signals on one grid, ready to identify from (``core.identify.Record``)."""
-    from sma_nodes.core.identify import pair_streams
 
     streams = read_signals(path, namespace)
     return pair_streams(str(path), streams[topics.CURRENT], streams[topics.CONTRACTION],

@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from mcap.writer import CompressionType, Writer
 
 from sma_nodes import __version__, topics
 from sma_nodes.bags.metadata import (
@@ -88,7 +89,6 @@ class BagWriter:
                  namespace: str = "", clock_topic: str = topics.CLOCK,
                  extra: dict | None = None, chunk_size: int = CHUNK_BYTES,
                  qos: dict = topics.DATA_QOS) -> None:
-        from mcap.writer import CompressionType, Writer
 
         self.folder, self.file_path = bag_paths(path)
         create_folder(self.folder)

@@ -88,7 +88,8 @@ def add_run_arguments(parser: argparse.ArgumentParser, gains: bool = True) -> No
     control = parser.add_argument_group("controller (sma-rig controllers lists them)")
     control.add_argument("--controller", default="pid", choices=(*controllers.names(), "external"),
                          help="controller plug-in (default pid); external: a node of yours "
-                         "that speaks the lockstep contract (README), found under --namespace")
+                         "that speaks the lockstep contract (docs/foreign-controllers.md), "
+                         "found under --namespace")
     if gains:
         for name, (spec, owners) in controller_options().items():
             option = "--" + name.replace("_", "-")

@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from sma_nodes.core.kernel import NS, njit, plant_step
 from sma_nodes.core.model import Plant
@@ -388,7 +389,6 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
              progress: Callable[[str], None] | None = None) -> Identification:
     """Fit ``fit`` (names of ``FITTABLE``) to ``records``; the rest of ``base`` (Table 5.1-5.3
     by default) is held, and ``base`` gives the first start."""
-    from scipy.optimize import least_squares
 
     began = time.perf_counter()
     base = base or WireFile()

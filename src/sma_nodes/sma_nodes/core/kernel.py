@@ -236,7 +236,7 @@ def first_class(step):
         return step
     bound = _BOUND.get(step)
     if bound is None:
-        from numba.experimental.function_type import _get_wrapper_address
+        from numba.experimental.function_type import _get_wrapper_address  # with numba only
 
         class Bound(types.WrapperAddressProtocol):
             address = _get_wrapper_address(step, CONTROLLER_SIGNATURE)

@@ -39,7 +39,7 @@ GLOBAL_METHODS = METHODS[1:]
 # fminsearch's defaults: TolX = TolFun = 1e-4, MaxFunEvals = MaxIter = 200 * n
 TOLERANCE = 1e-4
 MAX_EVALUATIONS = 600  # nelder-mead: per start
-# the global methods: runs of the whole search, polish included (see the README's comparison)
+# the global methods: runs of the whole search, polish included (docs/optimisation.md)
 BUDGETS = {"nelder-mead": MAX_EVALUATIONS, "differential-evolution": 1500, "cma": 1500,
            "tpe": 1500}
 POLISH_SHARE = 0.4  # this share of a global method's budget goes to the polish
@@ -256,7 +256,8 @@ def _differential_evolution(budget: _Budget, starts: list[np.ndarray],
     starts replace the first members of its Latin-hypercube population."""
     n = budget.space.size
     members = DE_POPULATION * n
-    from scipy.stats import qmc
+    from scipy.stats import qmc  # deferred, as cma and optuna below: each method loads only
+    # its own library (scipy.stats, cma and optuna take 0.5-3 s each to import)
 
     init = qmc.LatinHypercube(d=n, seed=np.random.default_rng(seed)).random(members)
     for k, start in enumerate(starts[:members]):
@@ -274,7 +275,7 @@ def _cma(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
     polish takes over from there). The local run is what finds the bottom of Table 6.3's
     0.125 Hz valley (Kp:Ki:Kd ~ 1.2:1:1, e_n falling slowly as the gains grow), which the runs
     from the centre never reach and a Nelder-Mead polish from the start stops short of."""
-    import cma
+    import cma  # deferred: see qmc above
 
     n = budget.space.size
     units = [budget.space.to_unit(s) for s in starts]
@@ -303,7 +304,7 @@ def _cma(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
 def _tpe(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
     """Optuna's TPE sampler (multivariate, seeded) over the unit cube, the starts as its first
     trials."""
-    import optuna
+    import optuna  # deferred: see qmc above
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     names = [f"u{k}" for k in range(budget.space.size)]

@@ -1,6 +1,6 @@
 """The thesis's Tables 6.1-6.3: (frequency or "step", Kp, Ki, Kd, normalized error as printed).
 The error is kept as its printed text: "0.0000" and "0.0002" say how precise they are.
-Data to compare with (the optimiser's bar, the README), never used by the model."""
+Data to compare with (the optimiser's bar, the study's report), never used by the model."""
 
 TABLE_6_1_J1 = [
     ("step", 4.5228, 0.094519, 0.0013198, "0.0384"),

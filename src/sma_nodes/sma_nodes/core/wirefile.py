@@ -21,6 +21,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+import yaml
+
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.errors import ParameterError, SmaError
 
@@ -42,7 +44,6 @@ class WireFile:
 
 def read_yaml(path: Path, what: str) -> object:
     """The YAML document at ``path``, or one line naming the file (``what``: its kind)."""
-    import yaml
 
     try:
         return yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -87,7 +88,6 @@ def load_wire(path: str | Path) -> WireFile:
 
 def save_wire(path: str | Path, wire_file: WireFile, force: bool = False) -> Path:
     """Write a wire file; an existing file is refused unless ``force``."""
-    import yaml
 
     path = Path(path)
     if path.exists() and not force:

@@ -17,11 +17,13 @@ whose workers (``dask worker tcp://HOST:PORT --nthreads 1``) can import this pac
 from __future__ import annotations
 
 import logging
+import os
 import re
 import warnings
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from sma_nodes.core.simulate import warm_up
 from sma_nodes.engine.parallel import RunPool
 from sma_nodes.errors import ParameterError
 
@@ -35,7 +37,8 @@ def _run_batch(function: Callable[[Any], Any], batch: list) -> list:
 
 
 def _warm_plugin():
-    from distributed import WorkerPlugin
+    from distributed import WorkerPlugin  # deferred: Dask's distributed takes ~0.6 s (idle)
+    # to import and only --cluster needs it
 
     class WarmUp(WorkerPlugin):
         """Compile (or load from numba's cache) every kernel once, as a worker joins."""
@@ -43,7 +46,6 @@ def _warm_plugin():
         name = "sma_nodes-warm-up"
 
         def setup(self, worker) -> None:
-            from sma_nodes.core.simulate import warm_up
 
             warm_up()
 
@@ -70,7 +72,7 @@ class DaskPool:
     def __init__(self, address: str, retries: int = RETRIES,
                  timeout: float = CONNECT_TIMEOUT_S) -> None:
         kind, target = parse_cluster(address)
-        from distributed import Client, LocalCluster
+        from distributed import Client, LocalCluster  # deferred: see _warm_plugin
 
         self.address = address
         self.retries = retries
@@ -104,7 +106,6 @@ class DaskPool:
 
     def worker_pids(self) -> dict[str, int]:
         """Worker address -> process id (tests kill one to check that a map survives)."""
-        import os
 
         return self.client.run(os.getpid)
 

@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
+
+from sma_nodes.errors import ParameterError
 
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def check_workers(workers: int | None) -> None:
     """``workers`` is None (one per core) or a whole number >= 1."""
-    from sma_nodes.errors import ParameterError
 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
@@ -24,7 +26,6 @@ def check_workers(workers: int | None) -> None:
 
 def _ignore_sigint() -> None:
     """Workers leave Ctrl-C to the parent (which stops the pool): no traceback from each."""
-    import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 

@@ -26,6 +26,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from sma_nodes.engine.cluster import make_pool
 from sma_nodes.engine.journal import Journal
 
 
@@ -218,7 +219,6 @@ def study_pool(cluster: str | None = None, workers: int | None = None,
                journal: str | Path | None = None, header: dict | None = None,
                progress: bool = True) -> TrackedPool:
     """The engine of a long study: the local pool or a Dask cluster, journaled and shown."""
-    from sma_nodes.engine.cluster import make_pool
 
     tracked = TrackedPool(None, journal, header, ProgressBar() if progress else None)
     try:

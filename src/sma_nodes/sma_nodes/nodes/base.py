@@ -359,7 +359,7 @@ EXECUTORS = ("single", "events")
 
 def make_executor(kind: str, context=None):
     if kind == "events":
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # deferred: only the events executor
 
         return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)

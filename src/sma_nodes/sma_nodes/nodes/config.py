@@ -6,6 +6,8 @@ parameters for a ``RunConfig`` (``node_parameters``) - also written as a paramet
 
 from __future__ import annotations
 
+import yaml
+
 from sma_nodes.core import CurrentLimits, FodSurface, RunConfig, Scheme, Wire
 from sma_nodes.core import controllers as registry
 from sma_nodes.core.controllers import ControllerParams, ControllerSpec
@@ -123,7 +125,6 @@ def node_parameters(config: RunConfig, mode: str = "lockstep") -> dict[str, dict
 def params_yaml(config: RunConfig, mode: str = "lockstep") -> str:
     """A ROS 2 parameters file (``--ros-args --params-file``) that sets the plant, controller
     and reference nodes up for a run of ``config``, under any namespace."""
-    import yaml
 
     document = {}
     for name, values in node_parameters(config, mode).items():

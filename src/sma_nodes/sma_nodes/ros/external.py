@@ -54,6 +54,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from sma_nodes import topics
+from sma_nodes.bags.evaluate import evaluate_bag
 from sma_nodes.core import RunConfig, RunResult
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
@@ -527,7 +528,6 @@ class ExternalCost:
         self.best: tuple | None = None  # cost, parameters, Costs, the controller's report
 
     def __call__(self, x: np.ndarray) -> float:
-        from sma_nodes.bags.evaluate import evaluate_bag
 
         self.count += 1
         parameters = dict(zip(self.space.names, (float(v) for v in x)))
