@@ -127,3 +127,45 @@ def kill_during_a_run(work, victim: str, delay: float) -> str:
         command.reap()
         for folder in command.tmp.glob("sma_rig_logs_*"):
             shutil.rmtree(folder)
+
+
+def mcap_bytes(bag: Path) -> int:
+    return sum(f.stat().st_size for f in bag.glob("*.mcap"))
+
+
+@pytest.mark.timeout(600)
+def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
+    """SIGTERM or SIGINT to the runner at seeded moments of an 8-cycle run (the bag grown to a
+    random size): the bag is finished, and ``evaluate`` scores its whole cycles, saying so,
+    equal to the in-process run of that many cycles (to 1e-12); the last sample whose pair is
+    missing is dropped, never an error."""
+    rng = random.Random(f"{SEED}-stopped")
+    steps_per_cycle = 2200  # 4 s at the thesis's 1.8 ms step; ~70 kB of bag a cycle
+    for k, sig in enumerate((signal.SIGTERM, signal.SIGINT, signal.SIGTERM)):
+        work = tmp_path / f"run{k}"
+        work.mkdir()
+        bag = work / "run"
+        command = Command(work, "rig", "--frequency", "0.25", "--cycles", "8", "--timeout", "30",
+                          "--bag", str(bag))
+        try:
+            size = rng.uniform(1.2, 4.5) * 70_000  # in cycles 2-5
+            wait_for(lambda c=command, b=bag, s=size: c.process.poll() is not None
+                     or mcap_bytes(b) > s, timeout=240, what="the bag to grow")
+            assert command.process.poll() is None, command.stderr()
+            command.signal(sig)
+            assert command.wait(60) == 128 + sig, command.stderr()
+            assert command.error_lines() == [f"sma-rig rig: stopped by {sig.name}"]
+        finally:
+            command.reap()
+        summary = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
+        cycles = summary["reference"]["cycles"]
+        recorded = read_bag(bag).topic("reference").count()
+        assert 1 <= cycles < 8 and cycles == (recorded - 1) // steps_per_cycle
+        assert summary["inferred"]["partial"].startswith("a run stopped at t = ")
+        assert summary["inferred"]["partial"].endswith(
+            f"its {cycles} whole cycle(s), the first {cycles * steps_per_cycle + 1} of "
+            f"{min(recorded, read_bag(bag).topic('contraction').count())} samples "
+            "(the run record's run had 8)")
+        alone = simulate(RunConfig(SquareWave(0.25, cycles))).costs
+        for name in ("j1", "j2", "j3"):
+            assert summary[name] == pytest.approx(getattr(alone, name), rel=1e-12, abs=0)

@@ -95,14 +95,14 @@ def _recover_wave(t_rel: np.ndarray, r: np.ndarray, grid: bool) -> tuple:
         return (switches, *_fit_wave(t_rel, switches, q, step), False)
 
 
-def _whole_cycles(bag: Bag, topic: str, t_ref, r, t_y, y) -> tuple:
-    """A recovered bag's run may have been cut short: its samples up to the end of the last
-    whole square-wave cycle (the sample before the next rise, or the bag's last sample if its
-    low half lasted as long as the high half), and what that is. A step cannot be cut."""
+def _whole_cycles(bag: Bag, topic: str, t_ref, r, t_y, y, what: str) -> tuple:
+    """A run cut short (``what``: a recovered bag, a stopped run): its samples up to the end of
+    the last whole square-wave cycle (the sample before the next rise, or the bag's last sample
+    if its low half lasted as long as the high half), and what that is. A step cannot be cut."""
     changes = np.flatnonzero(np.diff(r) != 0.0)  # the last sample before each level change
     m = len(changes)  # rises at changes[0], [2], ...; cycle k (1-based) ends at changes[2k]
     if m < 2 or len(np.unique(r)) != 2:
-        raise BagError(f"{bag.path}: the recovered {topic} holds no whole square-wave cycle "
+        raise BagError(f"{bag.path}: {what}: its {topic} holds no whole square-wave cycle "
                        f"({len(r)} samples): nothing to score")
     cycles, end = (m - 1) // 2, None
     if m % 2 == 0:  # cut (or ended) in a low half: whole if it lasted as long as the high one
@@ -110,12 +110,31 @@ def _whole_cycles(bag: Bag, topic: str, t_ref, r, t_y, y) -> tuple:
         if t_ref[-1] - t_ref[changes[-1]] >= high - 0.5 * float(np.median(np.diff(t_ref))):
             cycles, end = m // 2, len(r)
     if cycles == 0:
-        raise BagError(f"{bag.path}: the recovered {topic} ends in its first cycle "
+        raise BagError(f"{bag.path}: {what}: its {topic} ends in its first cycle "
                        f"({len(r)} samples): nothing to score")
     if end is None:
         end = int(changes[2 * cycles]) + 1
     return (t_ref[:end], r[:end], t_y[:end], y[:end],
-            f"a recovered bag: its {cycles} whole cycle(s), the first {end} of {len(r)} samples")
+            f"{what}: its {cycles} whole cycle(s), the first {end} of {len(r)} samples")
+
+
+def _cut_short(bag: Bag, record: dict | None, t_ref: np.ndarray) -> str | None:
+    """Why the bag's run may end before its reference does: a recovered bag (its recorder
+    died), or a run stopped early (SIGINT/SIGTERM to the runner or the recorder, the bag
+    finished): its run record's square wave lasts longer than the recorded reference."""
+    if RECOVERED_METADATA in bag.metadata:
+        return "a recovered bag"
+    if record is None or "reference" not in record:
+        return None
+    try:
+        reference = reference_from_dict(record["reference"])
+    except (KeyError, TypeError, SmaError):
+        return None  # refused below, with the record's own error
+    recorded = t_ref[-1] - t_ref[0]
+    half_step = 0.5 * float(np.median(np.diff(t_ref))) if len(t_ref) > 1 else 0.0
+    if isinstance(reference, SquareWave) and recorded < reference.duration_ns - half_step:
+        return f"a run stopped at t = {recorded * 1e-9:.3f} s"
+    return None
 
 
 def evaluate_bag(path: str | Path, namespace: str | None = None,
@@ -143,15 +162,16 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
     t_y, y = measured.times(), measured.values()
     if not len(t_ref) or not len(t_y):
         raise BagError(f"{bag.path}: {target.topic} or {measured.topic} has no messages")
-    if RECOVERED_METADATA in bag.metadata:  # the torn chunk may have cut a step's messages
+    cut = _cut_short(bag, record, t_ref)
+    if cut:  # the stop (or the torn chunk) may have cut a step's messages: its pair is missing
         t_ref, r, t_y, y = (a[:min(len(t_ref), len(t_y))] for a in (t_ref, r, t_y, y))
     if len(t_ref) != len(t_y):
         raise BagError(f"{bag.path}: {len(t_ref)} {target.topic} but {len(t_y)} "
                        f"{measured.topic} messages: the k-th messages cannot be paired")
     grid = bool((t_ref == t_y).all())
     partial = None
-    if RECOVERED_METADATA in bag.metadata:
-        t_ref, r, t_y, y, partial = _whole_cycles(bag, target.topic, t_ref, r, t_y, y)
+    if cut:
+        t_ref, r, t_y, y, partial = _whole_cycles(bag, target.topic, t_ref, r, t_y, y, cut)
     t_rel = t_ref - t_ref[0]
     if (np.diff(t_rel) <= 0).any():
         raise BagError(f"{bag.path}: {target.topic} log times are not increasing")
