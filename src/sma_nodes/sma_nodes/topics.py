@@ -21,6 +21,7 @@ CURRENT = "current"  # A, controller -> plant
 CONTRACTION = "contraction"  # mm, plant -> controller
 TEMPERATURE = "temperature"  # °C, plant
 CLOCK = "/clock"  # sim time, published by the plant in lockstep mode
+FOREIGN_NAMESPACE = "/rig"  # where --controller external looks for a foreign controller node
 
 SIGNALS = {REFERENCE: FLOAT64, CURRENT: FLOAT64, CONTRACTION: FLOAT64, TEMPERATURE: FLOAT64}
 RECORDED = {CLOCK: CLOCK_TYPE, **SIGNALS}

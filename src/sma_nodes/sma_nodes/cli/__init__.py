@@ -35,7 +35,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             load_plugins(argv)
             args = build_parser().parse_args(argv)
             command = f"sma-rig {args.command}"
-            return args.handler(args)
+            from sma_nodes.cli import commands  # deferred: see cli.parser
+
+            return getattr(commands, args.handler)(args)
         except (SmaError, ValueError, OSError) as error:
             print(f"{command}: error: {error}", file=sys.stderr)
             return EXIT_USAGE

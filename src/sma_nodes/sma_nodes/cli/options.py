@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 
+from sma_nodes import topics
 from sma_nodes.app.optimise import OptimiseSettings, search_space
 from sma_nodes.app.robust import RobustSettings
 from sma_nodes.core import RunConfig
@@ -15,7 +16,6 @@ from sma_nodes.core.simulate import run_specs
 from sma_nodes.core.space import SCALES, Dimension, SearchSpace
 from sma_nodes.core.wirefile import load_wire
 from sma_nodes.errors import UsageError
-from sma_nodes.ros.external import DEFAULT_NAMESPACE
 
 
 def run_values(args: argparse.Namespace, with_controller: bool = True) -> dict:
@@ -79,7 +79,7 @@ def external_run(args: argparse.Namespace) -> tuple[RunConfig, str, bool]:
         raise UsageError(f"--attach {args.attach} and --namespace {args.namespace}: give one")
     config = config_from_args(argparse.Namespace(**{**vars(args), "controller": "pid"}),
                               with_controller=False)
-    return config, args.attach or args.namespace or DEFAULT_NAMESPACE, not args.attach
+    return config, args.attach or args.namespace or topics.FOREIGN_NAMESPACE, not args.attach
 
 
 def optimise_settings(args: argparse.Namespace, config: RunConfig) -> OptimiseSettings:

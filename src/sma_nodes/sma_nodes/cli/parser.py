@@ -1,7 +1,8 @@
 """The command line's parser: every command and option of ``sma-rig``. Run options are derived
 from the run schema (``core.schema`` specs: name, type, default, range, unit, help), controller
-options from the registered controllers; each command's handler is its function in
-``commands``."""
+options from the registered controllers; each command's handler is the name of its function in
+``commands``, which is imported only once the arguments parse (``--help`` and an argument error
+never load the workflows)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import argparse
 import math
 
 from sma_nodes.app.robust import AGGREGATES, RISKS
-from sma_nodes.cli import commands as run
 from sma_nodes.core import controllers
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, GRIDS, Noise
@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--backend", choices=("inproc", "graph"), default="inproc",
                      help="in process, or through the ROS graph (separate node processes)")
     add_graph_arguments(sim)
-    sim.set_defaults(handler=run.cmd_simulate)
+    sim.set_defaults(handler="cmd_simulate")
 
     rig = commands.add_parser("rig", help="one run through the ROS graph (three node "
                               "processes), recorded to a bag")
@@ -208,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     realtime.add_argument("--priority", type=int, default=0, metavar="1-99",
                           help="SCHED_FIFO priority of the plant's timing thread (needs the "
                           "privilege; default 0: normal scheduling)")
-    rig.set_defaults(handler=run.cmd_rig, backend="graph")
+    rig.set_defaults(handler="cmd_rig", backend="graph")
 
     par = commands.add_parser("params", help="a ROS 2 parameters file that sets plant, "
                               "controller and reference up for a run (for ros2 run ... "
@@ -217,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     par.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     par.add_argument("--out", metavar="FILE", help="write it here instead of printing it")
     par.add_argument("--force", action="store_true", help="replace an existing --out file")
-    par.set_defaults(handler=run.cmd_params)
+    par.set_defaults(handler="cmd_params")
 
     ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag "
                              "(any rig's: MCAP or SQLite3, grid or receipt stamps)")
@@ -231,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     wave.add_argument("--cycles", type=int)
     wave.add_argument("--amplitude", type=float, help="q, mm")
     ev.add_argument("--json", action="store_true")
-    ev.set_defaults(handler=run.cmd_evaluate)
+    ev.set_defaults(handler="cmd_evaluate")
 
     bag = commands.add_parser("bag", help="bag tools: recover an unfinished bag, a Foxglove "
                               "layout")
@@ -241,11 +241,11 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("bag", help="the unfinished bag folder or .mcap file")
     rec.add_argument("--out", help="new bag folder (default: BAG_recovered)")
     rec.add_argument("--json", action="store_true")
-    rec.set_defaults(handler=run.cmd_bag_recover)
+    rec.set_defaults(handler="cmd_bag_recover")
     lay = bag_commands.add_parser("layout", help="the Foxglove layout for a rig's topics")
     lay.add_argument("--namespace", default="", help="the rig's namespace, e.g. /rig1")
     lay.add_argument("--out", metavar="FILE", help="write it here (a new file)")
-    lay.set_defaults(handler=run.cmd_bag_layout)
+    lay.set_defaults(handler="cmd_bag_layout")
 
     rep = commands.add_parser("replay", help="publish a recorded run's topics and /clock")
     rep.add_argument("bag", help="bag folder or its .mcap file")
@@ -259,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--wait-for", type=int, default=1,
                      help="start when every topic has this many subscribers")
     rep.add_argument("--timeout", type=float, default=10.0)
-    rep.set_defaults(handler=run.cmd_replay)
+    rep.set_defaults(handler="cmd_replay")
 
     opt = commands.add_parser("optimise", help="optimal controller parameters for one cost and "
                               "reference (--controller NAME, default pid)")
@@ -288,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--budget", type=int, default=None,
                      help="--compare: runs each search may spend")
     cmp.add_argument("--force", action="store_true", help="--compare: overwrite --plot")
-    opt.set_defaults(handler=run.cmd_optimise)
+    opt.set_defaults(handler="cmd_optimise")
 
     st = commands.add_parser("study", help="re-optimise Tables 6.1-6.3, cross-evaluate, "
                              "bandwidths, report with plots")
@@ -313,17 +313,17 @@ def build_parser() -> argparse.ArgumentParser:
                     "study run again with it resumes where it was")
     add_cluster_argument(st)
     st.add_argument("--json", action="store_true")
-    st.set_defaults(handler=run.cmd_study, controller="pid", step=False, set=[])
+    st.set_defaults(handler="cmd_study", controller="pid", step=False, set=[])
 
     ctl = commands.add_parser("controllers", help="the registered controllers, their "
                               "parameters with ranges, units and search scales")
     ctl.add_argument("--json", action="store_true")
-    ctl.set_defaults(handler=run.cmd_controllers)
+    ctl.set_defaults(handler="cmd_controllers")
 
     bench = commands.add_parser("bench", help="measure speed and memory on this machine")
     bench.add_argument("--quick", action="store_true", help="skip the study and the 1-hour run")
     bench.add_argument("--json", action="store_true")
-    bench.set_defaults(handler=run.cmd_bench)
+    bench.set_defaults(handler="cmd_bench")
 
     job = commands.add_parser("main", help="the main job: optimise, verify through the graph "
                               "with a bag, evaluate the bag, compare with the thesis")
@@ -331,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_optimise_arguments(job)
     job.add_argument("--bag-dir", default="bags", help="where the verification bag goes")
     add_graph_arguments(job)
-    job.set_defaults(handler=run.cmd_main, json=False, backend="inproc", journal=None)
+    job.set_defaults(handler="cmd_main", json=False, backend="inproc", journal=None)
     add_identify_parsers(commands)
     return parser
 
@@ -371,7 +371,7 @@ def add_identify_parsers(commands) -> None:
                        "grid fitted through them (receipt stamps); auto: uniform when the "
                        "intervals scatter within 25 %% of their median")
     ident.add_argument("--json", action="store_true")
-    ident.set_defaults(handler=run.cmd_identify)
+    ident.set_defaults(handler="cmd_identify")
 
     ex = commands.add_parser(
         "excite", help="an open-loop excitation run through the ROS graph, recorded (the "
@@ -389,6 +389,6 @@ def add_identify_parsers(commands) -> None:
     ex.add_argument("--timeout", type=float, default=10.0,
                     help="seconds to wait for a peer before giving up")
     ex.add_argument("--json", action="store_true")
-    ex.set_defaults(handler=run.cmd_excite)
+    ex.set_defaults(handler="cmd_excite")
 
 

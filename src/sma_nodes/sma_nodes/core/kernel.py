@@ -236,6 +236,7 @@ def first_class(step):
         return step
     bound = _BOUND.get(step)
     if bound is None:
+        compiled(step)
         from numba.experimental.function_type import _get_wrapper_address  # with numba only
 
         class Bound(types.WrapperAddressProtocol):
@@ -252,11 +253,23 @@ def first_class(step):
 
 
 def controller(function):
-    """Compile a controller's step function with ``CONTROLLER_SIGNATURE`` (cached), so that
-    ``run_steps`` can take it as a first-class function; interpreted without numba."""
+    """A controller's step function, compiled on its first use (a call, or ``first_class``)
+    with ``CONTROLLER_SIGNATURE`` and cached, so that ``run_steps`` can take it as a
+    first-class function; interpreted without numba. Compiling on first use, not at import,
+    means a command or node compiles only the controllers it runs (each takes seconds
+    without numba's cache)."""
     if CONTROLLER_SIGNATURE is None:
         return function
-    return njit(CONTROLLER_SIGNATURE, cache=True)(function)
+    return njit(cache=True)(function)
+
+
+def compiled(step):
+    """``step`` compiled for ``CONTROLLER_SIGNATURE`` (or loaded from numba's cache): the one
+    signature that both a call from Python (a node's step) and ``run_steps`` use, so that one
+    cache entry serves both and neither compiles another."""
+    if CONTROLLER_SIGNATURE is not None and hasattr(step, "compile") and not step.signatures:
+        step.compile(CONTROLLER_SIGNATURE)
+    return step
 
 
 def __getattr__(name: str):

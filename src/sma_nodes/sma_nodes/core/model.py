@@ -116,6 +116,7 @@ class Controller:
     def __init__(self, params: ControllerParams, limits: CurrentLimits | None = None,
                  wire: Wire | None = None, surface: FodSurface | None = None) -> None:
         self.spec = controllers.spec_of(params)
+        self.compiled_step = kernel.compiled(self.spec.step)  # this controller's only
         self.wire = wire or Wire()
         self.surface = surface or FodSurface()
         self.limits = limits or CurrentLimits()
@@ -159,8 +160,8 @@ class Controller:
             raise ParameterError("t_ns", t_ns, f"must be after the previous sample "
                                  f"{int(self._last_t)} ns")
         self._last_t = t_ns
-        return self.spec.step(self.packed, self.state, float(reference), float(contraction),
-                              float(t_ns), self.packed_limits)
+        return self.compiled_step(self.packed, self.state, float(reference),
+                                  float(contraction), float(t_ns), self.packed_limits)
 
     _last_t: int | None = None
 

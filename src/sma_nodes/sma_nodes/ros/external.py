@@ -63,7 +63,7 @@ from sma_nodes.ros.rig import Rig, RigClient
 
 EXTERNAL = "external"  # the --controller name of a foreign controller node
 CONTROLLER_RECORD = "sma_nodes.controller"  # the bag's metadata record of the contract check
-DEFAULT_NAMESPACE = "/rig"
+DEFAULT_NAMESPACE = topics.FOREIGN_NAMESPACE
 SETTLE_MIN_S = 0.05  # least wait for a late duplicate after the last sample
 PARAMETER_SERVICES_WAIT_S = 3.0  # a run reads the node's parameters if it offers them by then
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name of an endpoint whose node is not known yet
