@@ -1,7 +1,14 @@
 #!/usr/bin/env bash
 # Set everything up (scripts/setup.sh), then run the whole test suite (which includes ruff).
+# --quick: the quick tier to run while working (tests marked quick: the core, a graph run, a
+# bag, a foreign controller). Other arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export PATH="$PWD/.venv/bin:$PATH"
-exec .venv/bin/python -m pytest -q tests "$@"
+tier=()
+if [ "${1:-}" = "--quick" ]; then
+  shift
+  tier=(-m quick)
+fi
+exec .venv/bin/python -m pytest -q tests "${tier[@]}" "$@"

@@ -30,6 +30,7 @@ def record(path, config=CONFIG, chunk_size=64 * 1024):
     return result
 
 
+@pytest.mark.quick
 def test_evaluate_equals_the_in_process_cost(tmp_path):
     result = record(tmp_path / "run")
     evaluation = evaluate_bag(tmp_path / "run")
@@ -48,6 +49,7 @@ def test_sample_bag_evaluates_to_its_recomputed_run():
         assert getattr(evaluation.costs, key) == pytest.approx(value, rel=1e-12)
 
 
+@pytest.mark.quick
 def test_rosbag2_conventions(tmp_path):
     from mcap.reader import make_reader
 
@@ -140,6 +142,7 @@ def test_evaluate_cli_on_the_sample_bag():
     assert json.loads(mcap.stdout)["j1"] == data["j1"]
 
 
+@pytest.mark.quick
 @pytest.mark.parametrize("damage, fragment", [
     ("truncate", "truncated"),
     ("garbage", "not an MCAP file"),

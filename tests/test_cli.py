@@ -7,6 +7,7 @@ import pytest
 from commands import one_line_error, sma_rig
 
 
+@pytest.mark.quick
 def test_simulate_json_has_the_costs():
     out = sma_rig("simulate", "--frequency", "0.25", "--cycles", "5", "--kp", "1.1477",
                   "--ki", "0.4265", "--kd", "1.346", "--scheme", "v-fd", "--json")
@@ -32,6 +33,7 @@ def test_simulate_writes_the_trajectory_csv(tmp_path):
     assert len(rows) == 1001 and float(rows[-1]["t"]) == 2.0
 
 
+@pytest.mark.quick
 @pytest.mark.parametrize("args, message", [
     (["--kp", "-1"], "Gains.kp = -1.0"),
     (["--frequency", "nan"], "SquareWave.frequency = nan"),

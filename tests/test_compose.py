@@ -14,6 +14,7 @@ from sma_nodes.ros.compose import ComposedRig
 from sma_nodes.ros.runs import run_graph
 
 
+@pytest.mark.quick
 def test_composed_runs_equal_the_core_and_take_new_gains(domain, tmp_path):
     """Two runs on one composed rig (the second with other gains, recorded to a bag): each
     equals the in-process core to 1e-12, and the bag's cost equals it too."""

@@ -111,6 +111,7 @@ def test_the_foreign_controller_is_written_without_the_project():
     assert "rclpy" in imported and "sma_nodes" not in imported
 
 
+@pytest.mark.quick
 def test_a_foreign_pid_scores_as_the_in_process_pid_live_and_from_its_bag(foreign, namespace,
                                                                            tmp_path):
     foreign(**gains_parameters(GAINS))

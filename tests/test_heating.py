@@ -7,6 +7,8 @@ import pytest
 
 from sma_nodes.core import Plant, Wire
 
+pytestmark = pytest.mark.quick  # the whole file is in the quick tier
+
 
 def test_cooling_follows_the_time_constant():
     """Above A_f and M_s the heat capacity is c_0: θ(t) = θ0 e^{-t/τ}, τ = 3.0378 s."""

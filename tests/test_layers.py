@@ -11,7 +11,10 @@ import sys
 from pathlib import Path
 
 import grimp
+import pytest
 from conftest import REPO
+
+pytestmark = pytest.mark.quick  # the whole file is in the quick tier
 
 PACKAGE = REPO / "src" / "sma_nodes" / "sma_nodes"
 LINT_IMPORTS = Path(sys.executable).parent / "lint-imports"

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.quick  # the whole file is in the quick tier
+
 REPO = Path(__file__).resolve().parents[1]
 
 

@@ -7,6 +7,8 @@ import pytest
 from sma_nodes.core import CurrentLimits, FodSurface, Gains, Scheme, SquareWave, Step, Wire
 from sma_nodes.errors import ParameterError
 
+pytestmark = pytest.mark.quick  # the whole file is in the quick tier
+
 
 def test_heating_check_values_of_the_spec():
     wire = Wire()

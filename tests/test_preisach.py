@@ -5,6 +5,8 @@ import pytest
 
 from sma_nodes.core import FodSurface, Preisach
 
+pytestmark = pytest.mark.quick  # the whole file is in the quick tier
+
 SURFACE = FodSurface()
 
 

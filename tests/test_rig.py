@@ -33,6 +33,7 @@ def assert_same_run(graph, config):
     assert graph.steps == local.steps
 
 
+@pytest.mark.quick
 @pytest.mark.parametrize("executor", ["events", "single"])
 def test_graph_run_equals_the_in_process_core(domain, executor):
     assert_same_run(run_graph(CONFIG, executor=executor), CONFIG)

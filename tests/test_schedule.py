@@ -5,6 +5,8 @@ import pytest
 
 from sma_nodes.core import Scheme, SquareWave, Step
 
+pytestmark = pytest.mark.quick  # the whole file is in the quick tier
+
 
 def test_v_fd_grid_of_a_005_hz_run_has_19000_steps():
     t_ns, rk4 = Scheme("v-fd").grid(SquareWave(0.05, 5))

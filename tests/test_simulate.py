@@ -7,6 +7,8 @@ import pytest
 from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, Step, compute_costs, simulate
 from sma_nodes.core.thesis import TABLE_6_1_J1, TABLE_6_2_J2
 
+pytestmark = pytest.mark.quick  # the whole file is in the quick tier
+
 
 def run(frequency, gains, scheme="v-fd", cycles=5, **kwargs):
     reference = Step(50.0) if frequency == "step" else SquareWave(frequency, cycles)
