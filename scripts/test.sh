@@ -6,6 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export PATH="$PWD/.venv/bin:$PATH"
+export PYTHONFAULTHANDLER=1  # every test process: all threads' stacks on a fatal signal
 tier=()
 if [ "${1:-}" = "--quick" ]; then
   shift

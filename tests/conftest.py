@@ -1,10 +1,38 @@
-"""Shared fixtures. ROS fixtures live in ros_harness.py and are only imported by ROS tests."""
+"""Shared fixtures. ROS fixtures live in ros_harness.py and are only imported by ROS tests.
 
+Every test runs with Python's faulthandler on (scripts/test.sh exports PYTHONFAULTHANDLER, so
+the node and command processes the tests start have it too): a crash prints every thread's
+stack. Temporary files (a failed run's node logs, scratch bags) go under the test's own
+``tmp_path``, in process and in the processes it starts."""
+
+import faulthandler
 import sys
+import tempfile
 from pathlib import Path
+
+import pytest
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
 sys.path.insert(0, str(TESTS))
 
 pytest_plugins = ["ros_harness"]
+
+faulthandler.enable(all_threads=True)
+
+# Tests that kill processes with SIGKILL: their processes talk over UDP only, so a killed one
+# leaves no Fast DDS shared-memory segment in /dev/shm (a SIGKILLed participant cannot remove
+# its own; with the default transports each leaves ~5 files). The other tests keep Fast DDS's
+# defaults (shared memory on one machine), as a user's rig has them.
+KILLING = {"test_faults", "test_reliability", "test_recorder_by_hand", "test_bag_foreign",
+           "test_rig", "test_external", "test_hold_back", "test_optimiser_backends"}
+
+
+@pytest.fixture(autouse=True)
+def own_temp_and_transport(request, tmp_path, monkeypatch):
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(temp))
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    if request.module.__name__ in KILLING:
+        monkeypatch.setenv("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
