@@ -182,7 +182,8 @@ def test_optimise_tunes_the_foreign_pid_to_the_in_process_optimum(foreign, names
     out = sma_rig("optimise", "--backend", "graph", "--controller", "external",
                   "--namespace", namespace, "--tune", "kp:0:1000", "--tune", "ki:0:1000",
                   "--tune", "kd:0:1000", "--start", ",".join(map(str, start)), "--starts", "1",
-                  *FAST, "--bag-dir", str(tmp_path), "--json", "--timeout", "30", timeout=600)
+                  "--method", "nelder-mead", *FAST, "--bag-dir", str(tmp_path), "--json",
+                  "--timeout", "30", timeout=600)
     graph = json.loads(out.stdout)
     config = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0), FAST_SCHEME)
     local = optimise(RunCost(config, "j1"), config.space(), [np.array(start)])  # the PID's

@@ -203,7 +203,8 @@ def study_scheme():
 
 def test_optimise_command_json():
     out = sma_rig("optimise", "--cost", "j1", "--frequency", "0.25", "--cycles", "2",
-                  "--starts", "2", "--seed", "1", "--max-evaluations", "40", "--json")
+                  "--starts", "2", "--seed", "1", "--max-evaluations", "40",
+                  "--method", "nelder-mead", "--json")
     data = json.loads(out.stdout)
     for key in ("controller", "kp", "ki", "kd", "cost", "normalized", "evaluations",
                 "wall_time_s"):

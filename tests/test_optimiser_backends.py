@@ -138,6 +138,7 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, listene
     start_node("reference", {**run, "use_sim_time": True}, namespace=namespace)
     optimiser = start_node("optimiser", {**run, "backend": "graph",
                                          "rig_namespace": namespace, "starts": 1,
+                                         "method": "nelder-mead",
                                          "start": list(THESIS), "max_evaluations": 6,
                                          "bag_dir": str(tmp_path / "bags")},
                            namespace=namespace)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import runpy
 import signal
 import subprocess
 import sys
@@ -24,6 +25,7 @@ from sma_nodes.core.kernel import HAVE_NUMBA
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.engine.cluster import DaskPool
 from sma_nodes.engine.parallel import RunPool, default_workers
+from sma_nodes.errors import UsageError
 from sma_nodes.nodes.base import DATA_QOS, make_executor
 from sma_nodes.ros.compose import ComposedRig
 from sma_nodes.ros.rig import Rig
@@ -351,3 +353,21 @@ def pingpong(count: int = 5000, composed: bool = False, timeout: float = 60.0) -
                 echo.kill()
                 echo.wait()
         rclpy.try_shutdown(context=context)
+
+
+def run_optimiser_suite(arguments: list[str]) -> int:
+    """``sma-rig bench --optimiser``: the optimiser's own benchmark,
+    ``benchmarks/optimiser_suite.py`` of a source checkout, with ``arguments``."""
+    suite = Path(__file__).resolve().parents[4] / "benchmarks" / "optimiser_suite.py"
+    if not suite.exists():
+        raise UsageError(f"--optimiser runs {suite}, which this installation lacks (it is in "
+                         "the source repository)")
+    saved = sys.argv
+    sys.argv = [str(suite), *arguments]
+    try:
+        runpy.run_path(str(suite), run_name="__main__")
+    except SystemExit as stop:
+        return int(stop.code or 0)
+    finally:
+        sys.argv = saved
+    return 0

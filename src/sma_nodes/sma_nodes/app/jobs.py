@@ -8,6 +8,7 @@ lines)."""
 from __future__ import annotations
 
 import contextlib
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict
@@ -161,7 +162,10 @@ def optimise_job(config: RunConfig, settings: OptimiseSettings,
                "evaluations": result.evaluations, "wall_time_s": result.wall_time_s,
                "reused_from_journal": result.reused, "cost_function": settings.cost,
                "method": settings.method, "reference": config.reference.describe(),
-               "backend": settings.backend}
+               "backend": settings.backend, "agreement": result.agreement,
+               "warning": result.warning}
+    if result.warning:  # one line: the budget ran out before the searches agreed
+        print(f"warning: {result.warning}", file=sys.stderr, flush=True)
     row = thesis_row(settings.cost, config)
     if row:
         summary["thesis"] = {"controller": "pid", "kp": row[0], "ki": row[1], "kd": row[2],
@@ -179,8 +183,9 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
     row, and whether the graph run equals the in-process run (to 1e-12)."""
     name = settings.cost
     say(f"1. optimising {name.upper()} of {config.controller_name} for "
-        f"{config.reference.describe()} ({settings.starts} starts, seed {settings.seed}, "
-        "in process)")
+        f"{config.reference.describe()} ({settings.method}"
+        + (f", {settings.starts} starts" if settings.method == "nelder-mead" else "")
+        + f", seed {settings.seed}, in process)")
     summary, best = optimise_job(config, settings)
     local = simulate(best)
     bag = new_folder(bag_dir, time.strftime(f"main_{name}_%Y%m%d_%H%M%S"))  # its own
@@ -210,7 +215,8 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
     lines.append(f"graph run {'equals' if agree else 'DIFFERS FROM'} the in-process run; "
                  f"{graph.steps} steps through the graph at {graph.steps / graph.wall_time_s:.0f}"
                  f" steps/s; optimisation {summary['evaluations']} runs in "
-                 f"{summary['wall_time_s']:.1f} s")
+                 f"{summary['wall_time_s']:.1f} s ({settings.method}, agreement "
+                 f"{summary['agreement']})")
     return lines, agree
 
 
@@ -242,6 +248,7 @@ def tune_job(config: RunConfig, settings: OptimiseSettings, space, spawn: bool =
             "wall_time_s": result.wall_time_s, "cost_function": settings.cost,
             "method": settings.method, "reference": config.reference.describe(),
             "backend": "graph", "controller": best["controller"],
+            "agreement": result.agreement, "warning": result.warning,
             "starts": [{"start": r.start.tolist(), "x": r.x.tolist(), "cost": r.cost,
                         "evaluations": r.evaluations, "converged": r.converged}
                        for r in result.starts],

@@ -42,7 +42,7 @@ class OptimiseSettings:
     starts: int = 8
     seed: int | None = 1
     given: list[Sequence[float]] = field(default_factory=list)  # start vectors
-    method: str = "nelder-mead"
+    method: str = "nelder-mead"  # the commands' and the node's default is DEFAULT_METHOD
     max_evaluations: int | None = None  # nelder-mead: per start; else the whole search
     backend: str = "inproc"
     journal: str | None = None

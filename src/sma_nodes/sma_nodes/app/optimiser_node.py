@@ -19,7 +19,7 @@ from sma_nodes.app.optimise import BACKENDS, OptimiseSettings, best_params, run_
 from sma_nodes.core import RunConfig
 from sma_nodes.core import controllers as registry
 from sma_nodes.core.costs import COSTS
-from sma_nodes.core.optimise import METHODS
+from sma_nodes.core.optimise import DEFAULT_METHOD, METHODS
 from sma_nodes.core.simulate import CONTROLLER
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import STATUS_QOS, JobStopped, RigNode, run_task
@@ -42,7 +42,7 @@ class OptimiserNode(RigNode):
                      2**31 - 1)
         self.declare("start", [0.0], "given starting points, flattened (for pid: "
                      "kp,ki,kd,kp,ki,kd,...); [0.0] for none")
-        self.declare("method", "nelder-mead", "search method", choices=METHODS)
+        self.declare("method", DEFAULT_METHOD, "search method", choices=METHODS)
         self.declare("max_evaluations", 0, "nelder-mead: evaluations per start; a global method: "
                      "of the whole search; 0 for the method's default", 0, 1_000_000)
         self.declare("journal", "", "journal file to record and resume from ('' for none)")

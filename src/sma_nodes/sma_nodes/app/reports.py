@@ -104,11 +104,13 @@ def _cost_section(plt, study: StudyResult, name: str, cost: str, out: Path) -> l
     lines = [f"## {name}: {TITLES[cost]}", ""]
     if pid:
         lines += ["| frequency | thesis Kp, Ki, Kd | thesis e_n (printed) | thesis gains, this "
-                  "model | study Kp, Ki, Kd | study e_n | bar | beats printed (at its precision) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "model | study Kp, Ki, Kd | study e_n | bar | beats printed (at its precision) | "
+                  "agreement |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     else:
-        lines += ["| frequency | thesis PID gains, this model | study parameters | study e_n |",
-                  "| --- | --- | --- | --- |"]
+        lines += ["| frequency | thesis PID gains, this model | study parameters | study e_n | "
+                  "agreement |",
+                  "| --- | --- | --- | --- | --- |"]
     for r in study.rows_of(name, cost):
         if pid:
             t, g = r.row.thesis_gains, r.params
@@ -116,10 +118,11 @@ def _cost_section(plt, study: StudyResult, name: str, cost: str, out: Path) -> l
                 f"| {_label(r.row.frequency)} | {t.kp:g}, {t.ki:g}, {t.kd:g} | "
                 f"{r.row.thesis_printed_text} | {r.thesis_on_model:.6g} | {g.kp:.4f}, "
                 f"{g.ki:.4f}, {g.kd:.4f} | {r.normalized:.6g} | "
-                f"{'yes' if r.meets_bar else 'NO'} | {'yes' if r.beats_printed else 'no'} |")
+                f"{'yes' if r.meets_bar else 'NO'} | {'yes' if r.beats_printed else 'no'} | "
+                f"{r.agreement} |")
         else:
             lines.append(f"| {_label(r.row.frequency)} | {r.thesis_on_model:.6g} | "
-                         f"{_params(r.params)} | {r.normalized:.6g} |")
+                         f"{_params(r.params)} | {r.normalized:.6g} | {r.agreement} |")
     frequencies = study.frequencies[cost]
     lines += ["", f"Cross-evaluation (e_n of each optimal controller at each frequency) "
               f"and bandwidth at e* = {study.e_star[cost]:g}:", "",
@@ -171,7 +174,8 @@ def study_json(study: StudyResult) -> dict:
                              "on_model": r.thesis_on_model},
                   "parameters": r.params.as_dict(),
                   "normalized": r.normalized, "evaluations": r.evaluations,
-                  "meets_bar": r.meets_bar, "beats_printed": r.beats_printed}
+                  "meets_bar": r.meets_bar, "beats_printed": r.beats_printed,
+                  "agreement": r.agreement}
                  for r in study.rows],
         "cross": {name: {cost: {"frequencies": study.frequencies[cost], "e_n": m.tolist(),
                                 "bandwidth": study.bandwidth[name][cost]}

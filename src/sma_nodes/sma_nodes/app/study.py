@@ -23,7 +23,13 @@ import numpy as np
 from sma_nodes.core import controllers as registry
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
-from sma_nodes.core.optimise import StartResult, check_method, initial_points, optimise
+from sma_nodes.core.optimise import (
+    StartResult,
+    agreement,
+    check_method,
+    initial_points,
+    optimise,
+)
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.schedule import Scheme
@@ -61,6 +67,11 @@ class RowResult:
     thesis_on_model: float  # the thesis's PID gains on this model
     evaluations: int
     starts: list[StartResult] = field(default_factory=list)
+
+    @property
+    def agreement(self) -> str:
+        """Independent searches of the row within 1 % of its best cost, "k/n"."""
+        return agreement(self.starts)
 
     @property
     def controller(self) -> str:

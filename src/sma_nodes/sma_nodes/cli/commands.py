@@ -235,8 +235,10 @@ def cmd_controllers(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sma_nodes.app.bench import run_bench
+    from sma_nodes.app.bench import run_bench, run_optimiser_suite
 
+    if args.optimiser:
+        return run_optimiser_suite(args.optimiser_args)
     figures = run_bench(quick=args.quick, log=progress(args))
     print_json(figures) if args.json else print(fmt.format_figures(figures))
     return 0

@@ -76,7 +76,8 @@ def format_optimum(summary: dict, best) -> str:
     return (f"best {summary['controller']} ({summary['method']}): {values}; "
             f"{summary['cost_function'].upper()} = {summary['cost']:.6g}, "
             f"e_n = {summary['normalized']:.6g} "
-            f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s)")
+            f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s, agreement "
+            f"{summary['agreement']})")
 
 
 def format_tuned(summary: dict) -> str:

@@ -13,7 +13,7 @@ from sma_nodes.app.robust import AGGREGATES, RISKS
 from sma_nodes.core import controllers
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, GRIDS, Noise
-from sma_nodes.core.optimise import BUDGETS, METHODS
+from sma_nodes.core.optimise import BUDGETS, DEFAULT_METHOD, METHODS
 from sma_nodes.core.timing import TIMINGS
 from sma_nodes.nodes.config import LIMITS, REFERENCE, SCHEME, SURFACE, WIRE
 
@@ -157,8 +157,9 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
                        help="a given starting point, the controller's parameters in order "
                        "(pid: KP,KI,KD; repeatable); random ones fill up --starts")
     group.add_argument("--seed", type=int, default=1, help="seed of the random starts")
-    group.add_argument("--method", choices=METHODS, default="nelder-mead",
-                       help="nelder-mead (multi-start, the thesis's) or a global search")
+    group.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
+                       help="auto (independent global searches until they agree, the "
+                       "default), nelder-mead (multi-start, the thesis's) or a global search")
     group.add_argument("--max-evaluations", type=int, default=None,
                        help="nelder-mead: per start (fminsearch: 200 x 3 = 600); a global "
                        f"method: its whole search (defaults {budgets})")
@@ -296,8 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--force", action="store_true", help="write into an existing --out folder")
     st.add_argument("--starts", type=int, default=8)
     st.add_argument("--seed", type=int, default=1)
-    st.add_argument("--method", choices=METHODS, default="nelder-mead",
-                    help="search method of every row")
+    st.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
+                    help="search method of every row (auto: independent global searches "
+                    "until they agree; nelder-mead: the thesis's multi-start)")
     st.add_argument("--max-evaluations", type=int, default=None,
                     help="nelder-mead: per start (600); a global method: its whole search "
                     "(default: the method's budget)")
@@ -323,6 +325,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="measure speed and memory on this machine")
     bench.add_argument("--quick", action="store_true", help="skip the study and the 1-hour run")
     bench.add_argument("--json", action="store_true")
+    bench.add_argument("--optimiser", action="store_true",
+                       help="the optimiser's benchmark instead (benchmarks/optimiser_suite.py: "
+                       "every method against the best-known optima); its options follow")
+    bench.add_argument("optimiser_args", nargs=argparse.REMAINDER,
+                       help="--optimiser: options of optimiser_suite.py (--methods, --seeds, "
+                       "--workers, --case)")
     bench.set_defaults(handler="cmd_bench")
 
     job = commands.add_parser("main", help="the main job: optimise, verify through the graph "

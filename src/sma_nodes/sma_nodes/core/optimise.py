@@ -4,6 +4,16 @@ method: ``evaluate`` maps a vector ``x`` (one value per dimension of the space) 
 is the only way a search touches a run, so the same search runs in process, through the ROS
 graph, journaled or with progress.
 
+* ``auto`` (the commands' default): rounds of ``AUTO_ROUND`` independent searches, each a
+  seeded scrambled Sobol sample of the unit cube (``AUTO_SAMPLE`` points) and Nelder-Mead in
+  the unit cube from its best point, restarted from its own result while it improves (the
+  given starts are one more search); it stops when ``AUTO_AGREE`` searches are within 1 % of
+  the best cost, else spends another round, up to ``max_evaluations`` (``AUTO_BUDGET``, the
+  runs 8 Nelder-Mead starts may spend) - and then says so (``OptimiseResult.warning``). Every
+  result reports its ``agreement`` ("3/4": searches within 1 % of the best). The searches of
+  a round run in parallel over a pool, each whole in one worker; a search's runs are fixed
+  before the round, so the result does not depend on the pool. Why this shape, measured on
+  ``benchmarks/optimiser_suite.py``: see docs/optimisation.md.
 * ``nelder-mead``: the thesis's local search, with fminsearch's coefficients (reflection 1,
   expansion 2, contraction 1/2, shrink 1/2 - scipy's defaults), its initial simplex (5 % of each
   non-zero value, 0.00025 for a zero one) and tolerances, bounded to the space, from every start;
@@ -24,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -34,14 +44,16 @@ from scipy import optimize
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError
 
-METHODS = ("nelder-mead", "differential-evolution", "cma", "tpe")
-GLOBAL_METHODS = METHODS[1:]
+METHODS = ("auto", "nelder-mead", "differential-evolution", "cma", "tpe")
+DEFAULT_METHOD = "auto"
+GLOBAL_METHODS = ("differential-evolution", "cma", "tpe")
 # fminsearch's defaults: TolX = TolFun = 1e-4, MaxFunEvals = MaxIter = 200 * n
 TOLERANCE = 1e-4
 MAX_EVALUATIONS = 600  # nelder-mead: per start
+AUTO_BUDGET = 8 * MAX_EVALUATIONS  # auto: the whole search, at most today's 8 starts' runs
 # the global methods: runs of the whole search, polish included (docs/optimisation.md)
-BUDGETS = {"nelder-mead": MAX_EVALUATIONS, "differential-evolution": 1500, "cma": 1500,
-           "tpe": 1500}
+BUDGETS = {"auto": AUTO_BUDGET, "nelder-mead": MAX_EVALUATIONS,
+           "differential-evolution": 1500, "cma": 1500, "tpe": 1500}
 POLISH_SHARE = 0.4  # this share of a global method's budget goes to the polish
 POLISHED = 3        # basins polished: the best point's and the best of two other regions
 BASIN_APART = 0.2   # unit-cube distance between the points of different basins
@@ -51,10 +63,10 @@ CMA_START_STEP = 0.1  # CMA-ES's step (unit cube) about a given start
 
 
 class Pool(Protocol):
-    """What a search needs of a pool of workers (``engine.parallel.RunPool``, ``DaskPool``,
-    ``TrackedPool``): ``function`` over ``items``, results in order."""
+    """What the optimisers need of a pool of workers (``RunPool``, ``DaskPool``, ...):
+    ``function`` over ``items``, the results in the items' order."""
 
-    def map(self, function: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]: ...
+    def map(self, function: Callable[[Any], Any], items: Iterable[Any]) -> Iterable[Any]: ...
 
 
 @dataclass
@@ -78,6 +90,10 @@ class OptimiseResult:
     starts: list[StartResult] = field(default_factory=list)
     reused: int = 0  # evaluations answered from a journal
     method: str = "nelder-mead"
+    # independent searches (auto's searches, Nelder-Mead's starts, a global method's
+    # polishes) within AGREEMENT of the best cost, "k/n"
+    agreement: str = ""
+    warning: str | None = None  # auto: the budget ran out before the searches agreed
 
 
 def check_method(method: str) -> str:
@@ -114,7 +130,7 @@ def initial_points(space: SearchSpace, method: str, starts: int, seed: int | Non
     is given only the user's points, which it evaluates first."""
     if check_method(method) == "nelder-mead":
         return starting_points(space, starts, seed, given)
-    return [space.check(p) for p in given]
+    return [space.check(p) for p in given]  # auto and the global methods
 
 
 def nelder_mead(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
@@ -326,6 +342,218 @@ def _tpe(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
 GLOBAL = {"differential-evolution": _differential_evolution, "cma": _cma, "tpe": _tpe}
 
 
+# ------------------------------------------------------------------------------------ auto
+
+AUTO_SAMPLE = 32        # Sobol points of each search's global phase (unit cube)
+AUTO_STEP = 0.1         # edge of the local search's first simplex (unit cube)
+AUTO_SEARCH_RUNS = 600  # at most this many runs per search (sample and local search)
+AUTO_ROUND = 4          # independent searches per round (in parallel over a pool)
+AUTO_AGREE = 3          # enough: this many searches within AGREEMENT of the best cost
+AGREEMENT = 0.01        # "within 1 % of the best cost"
+AUTO_XTOL = 1e-4        # local search: simplex size (unit cube) ...
+AUTO_FTOL = 1e-6        # ... and spread of its costs (relative) at convergence
+AUTO_POLISH = 600       # at most this many runs polish the best search's point (``polish``)
+# cut runs at the search's threshold (``RunCost.cost_until``)? The decisions are the same
+# either way (tested); off, because it saved no time here: a cut run of these costs stops
+# late (a rejected trial is rarely far above the worst vertex) and a run's stepping is about
+# half its time, so the 4 partial checks cost more than the steps saved (+5 % CPU, 7 configs)
+AUTO_CUT = False
+
+
+def agreement(results: Sequence[StartResult]) -> str:
+    """"k/n": of a search's independent searches (auto's searches; else Nelder-Mead's starts
+    or a global method's polishes), how many are within ``AGREEMENT`` of the best cost."""
+    phases = {r.phase for r in results}
+    chosen = [r.cost for r in results
+              if (r.phase == "search" if "search" in phases else r.phase != "global")]
+    return f"{agreement_count(chosen)}/{len(chosen)}"
+
+
+def agreement_count(costs: Sequence[float], tolerance: float = AGREEMENT) -> int:
+    """How many of ``costs`` are within ``tolerance`` (relative) of the lowest one."""
+    finite = [c for c in costs if math.isfinite(c)]
+    if not finite:
+        return 0
+    best = min(finite)
+    return sum(c <= best + tolerance * abs(best) + 1e-300 for c in finite)
+
+
+class _Cut:
+    """The objective of one auto search, in the unit cube: counts runs, stops at ``runs``
+    (``_Spent``), keeps the best point, and passes the search's threshold to an ``evaluate``
+    that can stop a run early (``evaluate.cost_until(x, threshold)``: the cost, or a value
+    above ``threshold`` once the run's partial cost exceeds it)."""
+
+    def __init__(self, evaluate: Callable[[np.ndarray], float], space: SearchSpace,
+                 runs: int, cut: bool = True) -> None:
+        self.evaluate, self.space, self.runs = evaluate, space, runs
+        self.until = getattr(evaluate, "cost_until", None) if cut else None
+        self.count = 0
+        self.best_u: np.ndarray | None = None
+        self.best_cost = math.inf
+
+    def __call__(self, u: np.ndarray, threshold: float = math.inf) -> float:
+        if self.count >= self.runs:
+            raise _Spent
+        self.count += 1
+        x = self.space.from_unit(u)
+        if self.until is not None and math.isfinite(threshold):
+            cost = float(self.until(x, threshold))
+        else:
+            cost = float(self.evaluate(x))
+        cost = cost if math.isfinite(cost) else math.inf
+        if cost < self.best_cost:
+            self.best_u, self.best_cost = np.array(u, dtype=float), cost
+        return cost
+
+
+def simplex_search(f: Callable[[np.ndarray, float], float], u0: np.ndarray, step: float,
+                   xatol: float = AUTO_XTOL, ftol: float = AUTO_FTOL
+                   ) -> tuple[np.ndarray, float, bool]:
+    """Nelder-Mead (reflection 1, expansion 2, contraction 1/2, shrink 1/2: scipy's steps and
+    order) in the unit cube, points clipped to it. ``f(u, threshold)`` needs the exact cost
+    only below ``threshold``: every trial point is compared with one known value (the worst
+    vertex, or the reflection), and a value above it is rejected whatever it is, so a run cut
+    there makes the very same decisions. Returns (best vertex, its cost, converged); a
+    budget stop (``_Spent``) propagates to the caller, which keeps the best run."""
+    n = len(u0)
+    sim = [np.clip(np.asarray(u0, dtype=float), 0.0, 1.0)]
+    for i in range(n):
+        v = sim[0].copy()
+        v[i] = v[i] + step if v[i] + step <= 1.0 else v[i] - step
+        sim.append(v)
+    fsim = [f(v, math.inf) for v in sim]
+    while True:
+        order = np.argsort(fsim, kind="stable")
+        sim, fsim = [sim[k] for k in order], [fsim[k] for k in order]
+        size = max(float(np.max(np.abs(v - sim[0]))) for v in sim[1:])
+        spread = max(abs(c - fsim[0]) for c in fsim[1:])
+        if size <= xatol and spread <= ftol * abs(fsim[0]) + 1e-300:
+            return sim[0], fsim[0], True
+        if size <= 1e-12:  # collapsed: at a zero optimum the relative spread never gets there
+            return sim[0], fsim[0], True
+        xbar = np.mean(sim[:-1], axis=0)
+        xr = np.clip(2.0 * xbar - sim[-1], 0.0, 1.0)
+        fxr = f(xr, fsim[-1])
+        if fxr < fsim[0]:
+            xe = np.clip(3.0 * xbar - 2.0 * sim[-1], 0.0, 1.0)
+            fxe = f(xe, fxr)
+            sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
+        elif fxr < fsim[-2]:
+            sim[-1], fsim[-1] = xr, fxr
+        else:
+            if fxr < fsim[-1]:
+                xc = np.clip(1.5 * xbar - 0.5 * sim[-1], 0.0, 1.0)
+                fxc = f(xc, fxr)
+                accept = fxc <= fxr
+            else:
+                xc = np.clip(0.5 * xbar + 0.5 * sim[-1], 0.0, 1.0)
+                fxc = f(xc, fsim[-1])
+                accept = fxc < fsim[-1]
+            if accept:
+                sim[-1], fsim[-1] = xc, fxc
+            else:
+                for j in range(1, n + 1):
+                    sim[j] = sim[0] + 0.5 * (sim[j] - sim[0])
+                    fsim[j] = f(sim[j], math.inf)
+
+
+def _sobol(size: int, count: int, seed: np.random.SeedSequence) -> np.ndarray:
+    from scipy.stats import qmc  # deferred: see _differential_evolution
+
+    return qmc.Sobol(d=size, scramble=True, seed=np.random.default_rng(seed)).random(count)
+
+
+@dataclass(frozen=True)
+class _AutoSearch:
+    """One independent search of ``auto`` (a picklable task): a global phase - a scrambled
+    Sobol sample of the unit cube (seeded), or the given starts - then Nelder-Mead in the
+    unit cube (``log0``: decades of each gain, and exact zeros) from its best point, restarted
+    with a fresh simplex from its own result while that improves."""
+
+    evaluate: Callable[[np.ndarray], float]
+    space: SearchSpace
+    sample: int = AUTO_SAMPLE
+    step: float = AUTO_STEP
+    cut: bool = False  # runs cut at the threshold (``AUTO_CUT``)
+
+    def __call__(self, item: tuple[Any, int]) -> StartResult:
+        seed, runs = item  # a SeedSequence, or the given starts (a tuple of vectors)
+        f = _Cut(self.evaluate, self.space, runs, self.cut)
+        if isinstance(seed, np.random.SeedSequence):
+            units = list(_sobol(self.space.size, self.sample, seed))
+        else:
+            units = [self.space.to_unit(s) for s in seed]
+        converged = False
+        try:
+            for u in units:  # only the best point matters: cut the others at the best so far
+                f(u, f.best_cost)
+            origin = f.best_u
+            cost, step = f.best_cost, self.step
+            while True:
+                _, found, converged = simplex_search(f, f.best_u, step)
+                if not found < cost - TOLERANCE * abs(cost):
+                    break
+                cost, step = found, 0.5 * step
+        except _Spent:
+            pass
+        if f.best_u is None:  # not even one run
+            u = np.full(self.space.size, 0.5)
+            return StartResult(self.space.from_unit(u), self.space.from_unit(u), math.inf,
+                               f.count, False, "search")
+        return StartResult(self.space.from_unit(origin if origin is not None else f.best_u),
+                           self.space.from_unit(f.best_u), f.best_cost, f.count, converged,
+                           "search")
+
+
+def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
+          starts: Sequence[np.ndarray], budget_runs: int, seed: int | None,
+          done: Callable[[StartResult], None], pool: Pool | None) -> str | None:
+    """``auto``: rounds of ``AUTO_ROUND`` independent seeded searches (``_AutoSearch``; the
+    given starts are one more search of the first round) until ``AUTO_AGREE`` of them are
+    within ``AGREEMENT`` of the best cost, or the budget is spent; returns a warning when the
+    budget ran out first. A round's searches run in parallel over ``pool``; each search's
+    runs are fixed before the round, so results do not depend on the pool."""
+    task = _AutoSearch(evaluate, space, cut=AUTO_CUT)
+    costs: list[float] = []
+    best: list[StartResult] = []
+    spent, index = 0, 0
+    warning = None
+    rounds = budget_runs - min(AUTO_POLISH, budget_runs // 8)  # the rest: the final polish
+    pending: list[Any] = [tuple(map(tuple, starts))] if len(starts) else []
+    while True:
+        seeds = [np.random.SeedSequence(seed, spawn_key=(index + k,))
+                 for k in range(AUTO_ROUND)]
+        index += AUTO_ROUND
+        items = pending + seeds
+        pending = []
+        share = min(AUTO_SEARCH_RUNS, (rounds - spent) // len(items))
+        if share < AUTO_SAMPLE + space.size + 1:
+            if costs:
+                break
+            items, share = items[:1], rounds  # a budget too small for a round: one search
+        mapped = pool.map(task, [(s, share) for s in items]) if pool else map(
+            task, [(s, share) for s in items])
+        for result in mapped:
+            spent += result.evaluations
+            costs.append(result.cost)
+            best = [min([*best, result], key=lambda r: r.cost)]
+            done(result)
+        if agreement_count(costs) >= AUTO_AGREE:
+            break
+    if agreement_count(costs) < AUTO_AGREE:
+        warning = (f"auto: only {agreement_count(costs)}/{len(costs)} searches within "
+                   f"{AGREEMENT:.0%} of the best cost when the budget ({budget_runs} runs) "
+                   "ran out")
+    runs = min(AUTO_POLISH, budget_runs - spent)
+    if best and runs > space.size + 1 and math.isfinite(best[0].cost):
+        # the bottom of the best basin, in the gains themselves (fminsearch's simplex, 5 % of
+        # each value): the unit cube's simplex stops short in the long valleys at low
+        # frequencies (J1 0.05 Hz: +0.4-0.9 % before this polish)
+        done(polish(evaluate, space, best[0].x, best[0].cost, runs))
+    return warning
+
+
 def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
              starts: Sequence[np.ndarray], method: str = "nelder-mead",
              max_evaluations: int | None = None, seed: int | None = None,
@@ -350,7 +578,10 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
         if on_start:
             on_start(result)
 
-    if method == "nelder-mead":
+    warning = None
+    if method == "auto":
+        warning = _auto(evaluate, space, starts, budget_runs, seed, done, pool)
+    elif method == "nelder-mead":
         if not starts:
             raise ParameterError("starts", 0, "nelder-mead needs at least one start")
         search = _Search(evaluate, space, budget_runs)
@@ -373,4 +604,5 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
             done(polish(evaluate, space, x, cost, (budget_runs - spent) // (len(basins) - k)))
     best = min(results, key=lambda r: r.cost)
     return OptimiseResult(best.x, best.cost, sum(r.evaluations for r in results),
-                          time.perf_counter() - began, results, method=method)
+                          time.perf_counter() - began, results, method=method,
+                          agreement=agreement(results), warning=warning)
