@@ -1,0 +1,226 @@
+"""The default optimiser, ``auto`` (issue 26): it finds the global optimum where the 8-start
+Nelder-Mead does not, says how sure it is (``agreement``), is reproducible and independent of
+the pool; ``nelder-mead`` is unchanged to the bit; a run cut at a search's threshold changes
+none of the search's decisions."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from commands import sma_rig
+
+from sma_nodes.core import Gains, RunConfig, SquareWave, controllers
+from sma_nodes.core.optimise import (
+    AUTO_AGREE,
+    BUDGETS,
+    agreement_count,
+    initial_points,
+    optimise,
+    simplex_search,
+)
+from sma_nodes.core.parallel import RunPool
+from sma_nodes.core.reference import Step
+from sma_nodes.core.simulate import RunCost, simulate
+
+HARD = RunConfig(SquareWave(0.25, 2), Gains(0.0, 0.0, 0.0))  # the issue's case
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+class Plain:
+    """An objective without ``cost_until``: every run whole."""
+
+    def __init__(self, evaluate) -> None:
+        self.evaluate = evaluate
+
+    def __call__(self, x):
+        return self.evaluate(x)
+
+
+class Traced:
+    """Remembers every point asked for (and the thresholds), passes ``cost_until`` on."""
+
+    def __init__(self, evaluate, cut: bool) -> None:
+        self.evaluate, self.points, self.cuts = evaluate, [], 0
+        if cut:
+            self.cost_until = self._until
+
+    def __call__(self, x):
+        self.points.append(np.array(x, dtype=float))
+        return self.evaluate(x)
+
+    def _until(self, x, threshold):
+        self.points.append(np.array(x, dtype=float))
+        value = self.evaluate.cost_until(x, threshold)
+        self.cuts += value != self.evaluate(x)
+        return value
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_auto_finds_the_025_hz_2_cycle_j1_optimum_with_agreement(seed):
+    """Issue 26's case: 8-start Nelder-Mead ends at e_n 0.7696 for every seed; the optimum is
+    0.5232 (Kp 0.1636, Ki = Kd = 0). Done when: e_n <= 0.5284 for seeds 1-5, with agreement."""
+    result = optimise(RunCost(HARD, "j1"), HARD.space(), [], method="auto", seed=seed)
+    e_n = RunCost(HARD, "j1", normalized=True)(result.x)
+    assert e_n <= 0.5284
+    agreed, searches = map(int, result.agreement.split("/"))
+    assert agreed >= AUTO_AGREE
+    assert searches == sum(s.phase == "search" for s in result.starts)
+    assert result.starts[-1].phase == "polish"  # the best point, polished in the gains
+    assert result.warning is None and result.evaluations <= BUDGETS["auto"]
+    assert result.x[1] == result.x[2] == 0.0  # the corner of exact zeros, log0's zero band
+
+
+def test_auto_is_reproducible_and_the_same_on_a_pool():
+    cost = RunCost(RunConfig(SquareWave(0.5, 2), Gains()), "j2")
+    space = cost.config.space()
+    one = optimise(cost, space, [], method="auto", seed=3)
+    again = optimise(cost, space, [], method="auto", seed=3)
+    with RunPool(2) as pool:
+        two = optimise(cost, space, [], method="auto", seed=3, pool=pool)
+    for other in (again, two):
+        assert (other.x.tolist(), other.cost, other.evaluations, other.agreement) == (
+            one.x.tolist(), one.cost, one.evaluations, one.agreement)
+        assert [s.x.tolist() for s in other.starts] == [s.x.tolist() for s in one.starts]
+    other_seed = optimise(cost, space, [], method="auto", seed=4)
+    assert [s.start.tolist() for s in other_seed.starts] != [s.start.tolist()
+                                                            for s in one.starts]
+
+
+def test_auto_refines_a_given_start_and_never_ends_above_it():
+    cost = RunCost(HARD, "j3")
+    thesis = np.array([1.1477, 0.4265, 1.346])
+    result = optimise(cost, HARD.space(), [thesis], method="auto", seed=1)
+    first = result.starts[0]
+    # searched from the unit cube's image of the start (equal to ~1e-15)
+    assert first.start == pytest.approx(thesis, rel=1e-12)
+    assert first.cost <= cost(first.start)
+    assert result.cost <= first.cost
+
+
+def test_auto_warns_when_the_budget_runs_out_before_agreement():
+    result = optimise(RunCost(HARD, "j1"), HARD.space(), [], method="auto", seed=1,
+                      max_evaluations=200)
+    assert result.evaluations <= 200
+    assert result.warning is not None and "200 runs" in result.warning
+    agreed, searches = map(int, result.agreement.split("/"))
+    assert agreed < AUTO_AGREE and searches >= 1
+
+
+def test_agreement_counts_searches_within_one_percent():
+    assert agreement_count([1.0, 1.009, 1.02, math.inf]) == 2
+    assert agreement_count([0.0, 0.0, 1e-12]) == 2
+    assert agreement_count([]) == 0
+    nm = optimise(RunCost(HARD, "j1"), HARD.space(),
+                  initial_points(HARD.space(), "nelder-mead", 3, 1), max_evaluations=60)
+    assert nm.agreement.endswith("/3")  # Nelder-Mead's starts are its independent searches
+
+
+# the previous results of `--method nelder-mead` (recorded on main at 75a9484 before auto)
+NELDER_MEAD_BEFORE = [
+    # controller, cost, frequency, cycles, seed: best x, cost, runs
+    ("pid", "j1", 0.25, 2, 1, [7.661613867276958, 0.7946173983657516, 8.949821256508812],
+     197.0184071742745, 1599),
+    ("pid", "j2", 0.5, 2, 3, None, 46.086049478211294, 1403),
+    ("sliding-mode", "j1", 0.25, 1, 1, None, 76.94941316494359, 3281),
+]
+
+
+@pytest.mark.parametrize("case", NELDER_MEAD_BEFORE, ids=lambda c: f"{c[0]}-{c[1]}-{c[2]}")
+def test_nelder_mead_reproduces_its_previous_results_to_the_bit(case):
+    name, cost, frequency, cycles, seed, x, value, runs = case
+    config = RunConfig(SquareWave(frequency, cycles), controllers.default_params(name))
+    space = config.space()
+    result = optimise(RunCost(config, cost), space,
+                      initial_points(space, "nelder-mead", 8, seed), method="nelder-mead",
+                      seed=seed)
+    assert (result.cost, result.evaluations) == (value, runs)
+    if x is not None:
+        assert result.x.tolist() == x
+
+
+def test_nelder_mead_command_reproduces_the_issue_figures():
+    out = sma_rig("optimise", "--cost", "j1", "--frequency", "0.25", "--cycles", "2",
+                  "--seed", "1", "--method", "nelder-mead", "--workers", "1", "--json")
+    summary = json.loads(out.stdout)
+    assert [summary[k] for k in ("kp", "ki", "kd")] == NELDER_MEAD_BEFORE[0][5]
+    assert (summary["cost"], summary["evaluations"]) == (197.0184071742745, 1599)
+    assert summary["agreement"] == "4/8"  # 4 starts agree on the wrong valley
+
+
+def test_the_default_command_is_auto_and_reports_agreement():
+    out = sma_rig("optimise", "--cost", "j1", "--frequency", "0.25", "--cycles", "2",
+                  "--seed", "1", "--workers", "1", "--json")
+    summary = json.loads(out.stdout)
+    assert summary["method"] == "auto" and summary["normalized"] <= 0.5284
+    assert summary["agreement"].count("/") == 1 and summary["warning"] is None
+
+
+@pytest.mark.parametrize("config, cost", [
+    (HARD, "j1"), (HARD, "j2"), (RunConfig(SquareWave(0.5, 3), Gains()), "j3"),
+    (RunConfig(Step(10.0), Gains()), "j1"),
+])
+def test_a_cut_run_is_above_its_threshold_and_an_uncut_one_equal_to_the_bit(config, cost):
+    evaluate = RunCost(config, cost)
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        x = config.space().from_unit(rng.random(3))
+        whole = evaluate(x)
+        assert simulate(evaluate.run_config(x), until=(cost, math.inf)).costs.value(cost) \
+            == whole
+        for threshold in (0.2 * whole, 0.9 * whole, whole, 2.0 * whole):
+            value = evaluate.cost_until(x, threshold)
+            if value != whole:  # cut: above the threshold, as the whole run is
+                assert threshold < value <= whole * (1 + 1e-12) and threshold < whole
+
+
+@pytest.mark.parametrize("cost", ["j1", "j3"])
+def test_a_search_with_cut_runs_makes_exactly_the_decisions_of_the_uncut_one(cost,
+                                                                            monkeypatch):
+    """auto's Nelder-Mead compares each trial with one known value; a run cut once its
+    partial cost exceeds that value leads to the same points, in the same order."""
+    from sma_nodes.core import optimise as module
+
+    monkeypatch.setattr(module, "AUTO_CUT", True)
+    evaluate = RunCost(HARD, cost)
+    space = HARD.space()
+    runs = {}
+    for cut in (False, True):
+        traced = Traced(evaluate, cut)
+        result = optimise(traced, space, [], method="auto", seed=2, max_evaluations=900)
+        runs[cut] = (traced, result)
+    (plain, a), (cutting, b) = runs[False], runs[True]
+    assert cutting.cuts > 0  # some runs were cut ...
+    assert [p.tolist() for p in cutting.points] == [p.tolist() for p in plain.points]
+    assert (b.x.tolist(), b.cost, b.evaluations) == (a.x.tolist(), a.cost, a.evaluations)
+
+
+def test_simplex_search_in_the_unit_cube_reaches_a_corner():
+    def f(u, threshold=math.inf):
+        return float(np.sum((np.asarray(u) - np.array([0.0, 1.0, 0.3])) ** 2))
+
+    u, value, converged = simplex_search(f, np.array([0.5, 0.5, 0.5]), 0.1)
+    assert converged and value < 1e-6 and u[0] == 0.0 and u[1] == 1.0
+
+
+def _suite():
+    sys.path.insert(0, str(BENCHMARKS))
+    import optimiser_suite
+
+    return optimiser_suite
+
+
+# a sample of the suite's hardest configurations (where auto needed the most runs, or the
+# old default missed most), seed 1
+HARDEST = ["pid j2 0.25 Hz x3", "pid j1 0.5 Hz x3", "sliding-mode j1 0.25 Hz x2"]
+
+
+@pytest.mark.parametrize("name", HARDEST)
+def test_auto_meets_the_best_known_optimum_of_hard_suite_configurations(name):
+    suite = _suite()
+    best = suite.load_best()[name]
+    index = next(k for k, c in enumerate(suite.CASES) if c.name == name)
+    found = suite.Search()((index, "auto", 1))
+    assert suite.passes(found["e_n"], best["e_n"]), (found["e_n"], best["e_n"])
