@@ -1,11 +1,10 @@
 """Shared fixtures. ROS fixtures live in ros_harness.py and are only imported by ROS tests.
 
-Every test runs with Python's faulthandler on (scripts/test.sh exports PYTHONFAULTHANDLER, so
-the node and command processes the tests start have it too): a crash prints every thread's
-stack. Temporary files (a failed run's node logs, scratch bags) go under the test's own
+A fatal signal in any test process prints every thread's stack (``crash_stacks.py``: pytest's
+own stderr, whatever rclpy does to faulthandler; ``PYTHONFAULTHANDLER=1`` for every process a
+test starts). Temporary files (a failed run's node logs, scratch bags) go under the test's own
 ``tmp_path``, in process and in the processes it starts."""
 
-import faulthandler
 import sys
 import tempfile
 from pathlib import Path
@@ -16,9 +15,7 @@ TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
 sys.path.insert(0, str(TESTS))
 
-pytest_plugins = ["ros_harness"]
-
-faulthandler.enable(all_threads=True)
+pytest_plugins = ["crash_stacks", "ros_harness"]
 
 # Tests that kill processes with SIGKILL: their processes talk over UDP only, so a killed one
 # leaves no Fast DDS shared-memory segment in /dev/shm (a SIGKILLed participant cannot remove
