@@ -30,11 +30,7 @@ from sma_nodes.core import controllers
 from sma_nodes.core.optimise import METHODS, initial_points, optimise, polish
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.simulate import RunConfig, RunCost
-
-try:  # the pool moves with the layout (engine/parallel.py)
-    from sma_nodes.engine.parallel import RunPool
-except ImportError:  # pragma: no cover - before the layout change
-    from sma_nodes.core.parallel import RunPool
+from sma_nodes.engine.parallel import RunPool
 
 HERE = Path(__file__).resolve().parent
 BEST_KNOWN = HERE / "optimiser_best_known.json"

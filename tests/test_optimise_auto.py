@@ -21,9 +21,9 @@ from sma_nodes.core.optimise import (
     optimise,
     simplex_search,
 )
-from sma_nodes.core.parallel import RunPool
 from sma_nodes.core.reference import Step
 from sma_nodes.core.simulate import RunCost, simulate
+from sma_nodes.engine.parallel import RunPool
 
 HARD = RunConfig(SquareWave(0.25, 2), Gains(0.0, 0.0, 0.0))  # the case
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
