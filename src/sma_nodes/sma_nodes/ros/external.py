@@ -339,7 +339,8 @@ class ExternalClient(RigClient):
         self.violations = []
         result = super().run(parameters, bag)
         return ExternalRunResult(result.costs, result.steps, result.sim_time_s,
-                                 result.wall_time_s, result.trajectory, dict(self.report))
+                                 result.wall_time_s, result.trajectory,
+                                 controller=dict(self.report))
 
     def describe(self, _parameters) -> dict:
         record = self.rig.config.describe()
