@@ -56,6 +56,97 @@ def test_bad_options_give_one_line_naming_the_option_and_value(capsys, tmp_path,
     assert_one_line(run_cli(capsys, *args), message)
 
 
+MCAP = next(SAMPLE_BAG.glob("*.mcap"))
+ROBUST = ["optimise", *FAST, "--frequencies", "1,2", "--workers", "1"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    # a topic of the wrong type, by name
+    (["evaluate", str(SAMPLE_BAG), "--contraction-topic", "/clock"],
+     "the contraction topic /clock is rosgraph_msgs/msg/Clock, not std_msgs/msg/Float64"),
+    (["evaluate", str(SAMPLE_BAG), "--reference-topic", "/clock"],
+     "the reference topic /clock is rosgraph_msgs/msg/Clock"),
+    # identify: one bag twice; options checked before any bag is read; outputs before work
+    (["identify", str(SAMPLE_BAG), str(SAMPLE_BAG)], "again (each bag counts once)"),
+    (["identify", str(SAMPLE_BAG), f"{SAMPLE_BAG}/"], "again (each bag counts once)"),
+    (["identify", str(SAMPLE_BAG), str(MCAP)], "again (each bag counts once)"),
+    (["identify", str(SAMPLE_BAG), "--starts", "0"], "starts = 0: must be a whole number >= 1"),
+    (["identify", str(SAMPLE_BAG), "--seed", "-5"], "seed = -5: must be a whole number >= 0"),
+    (["identify", str(SAMPLE_BAG), "--max-evaluations", "0"], "max_evaluations = 0: must be"),
+    (["identify", str(SAMPLE_BAG), "--max-step", "0"], "max_step = 0.0: must be in [1e-06, 10]"),
+    (["identify", str(SAMPLE_BAG), "--report", "existing.txt"],
+     "--report existing.txt: exists and is not a folder"),
+    (["identify", str(SAMPLE_BAG), "--out", "existing.txt"],
+     "existing.txt exists: not overwritten"),
+    (["identify", str(SAMPLE_BAG), "--wire", "big.yaml"], "big.yaml: 2,097,152 bytes: too big"),
+    # robust tuning: bounded population, workers; duplicates
+    ([*ROBUST, "--population-samples", "1000000000"],
+     "population-samples = 1000000000: must be a whole number in [1, 1,000]"),
+    ([*ROBUST, "--cluster", "local:1000000"], "cluster = 'local:1000000': local:N needs 1 <= N"),
+    ([*ROBUST, "--cluster", "tcp://127.0.0.1:1"],
+     "cluster = 'tcp://127.0.0.1:1': no Dask scheduler answers there"),
+    ([*ROBUST, "--frequencies", "0.25,0.25"], "frequencies = 0.25: is listed twice"),
+    ([*ROBUST, "--seed", "-5"], "seed = -5: must be a whole number >= 0"),
+    ([*ROBUST, "--population", "big.yaml"], "too big for a population file"),
+    (["optimise", *FAST, "--seed", "-5"], "seed = -5: must be a whole number >= 0"),
+    # empty values are refused, never taken as "not given"
+    ([*ROBUST, "--frequencies", ""], "argument --frequencies: '': an empty value"),
+    (["simulate", *FAST, "--csv", ""], "argument --csv: '': an empty value"),
+    (["simulate", *FAST, "--bag", ""], "argument --bag: '': an empty value"),
+    (["simulate", *FAST, "--wire", ""], "argument --wire: '': an empty value"),
+    (["rig", *FAST, "--bag", ""], "argument --bag: '': an empty value"),
+    (["optimise", *FAST, "--journal", ""], "argument --journal: '': an empty value"),
+    (["params", "--out", ""], "argument --out: '': an empty value"),
+    (["identify", str(SAMPLE_BAG), "--report", ""], "argument --report: '': an empty value"),
+    (["evaluate", ""], "argument bag: '': an empty value"),
+    (["bag", "layout", "--namespace", "bad ns!"], "argument --namespace: 'bad ns!': not a ROS"),
+    (["bag", "layout", "--namespace", ""], "argument --namespace: '': an empty value"),
+    (["simulate", *FAST, "--backend", "graph", "--attach", "bad ns!"],
+     "argument --attach: 'bad ns!': not a ROS namespace"),
+    # bag recover names the file it was given
+    (["bag", "recover", "garbage"], "garbage: not an MCAP file"),
+    (["bag", "recover", str(MCAP)], f"{MCAP}: the bag is complete (its footer)"),
+    # numbers: -inf is a value, 1e400 does not fit a double
+    (["simulate", *FAST, "--frequency", "-inf"], "SquareWave.frequency = -inf"),
+    (["simulate", *FAST, "--amplitude", "1e400"], "--amplitude: '1e400': out of the range"),
+    (["rig", *FAST, "--priority", "100"], "--priority 100: must be in [0, 99]"),
+    (["simulate", *FAST, "--wire", "/dev/zero"], "/dev/zero: not a regular file"),
+])
+def test_bad_input_is_refused_before_any_work(capsys, tmp_path, monkeypatch, args, message):
+    """Issue 29's sweep, each case: one line naming the option and the value, status 2, and
+    nothing written into the working folder (no wire file, plot, bags/ or run folder)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "existing.txt").write_text("precious\n")
+    (tmp_path / "garbage").write_bytes(bytes(range(256)) * 2)
+    (tmp_path / "big.yaml").write_text("wire:\n  convection: 80.0\n" + "#" * (2 << 20))
+    with open(tmp_path / "big.yaml", "r+") as handle:  # exactly 2 MiB
+        handle.truncate(2 << 20)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert_one_line(run_cli(capsys, *args), message)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert (tmp_path / "existing.txt").read_text() == "precious\n"
+
+
+def test_a_refused_cluster_address_answers_within_5_s(capsys):
+    """A port nobody listens on is refused at once (a TCP probe), not after Dask's 30 s of
+    connect retries; measured in process (the interpreter's start-up comes on top)."""
+    began = time.monotonic()
+    assert_one_line(run_cli(capsys, *ROBUST, "--cluster", "tcp://127.0.0.1:1"),
+                    "no Dask scheduler answers there (Connection refused)")
+    assert time.monotonic() - began < 5.0
+    began = time.monotonic()
+    assert_one_line(run_cli(capsys, "study", "--cluster", "tcp://127.0.0.1:1"),
+                    "no Dask scheduler answers there")
+    assert time.monotonic() - began < 5.0
+
+
+def test_a_replay_nobody_listens_to_ends_with_one_line_saying_how_long(domain):
+    began = time.monotonic()
+    result = sma_rig("replay", str(SAMPLE_BAG), "--timeout", "1", ok=False)
+    one_line_error(result, "waited 1 s (timeout) for 1 subscriber(s) on each topic: none on")
+    assert time.monotonic() - began < 60
+
+
 def journal_header(tmp_path, capsys) -> list[str]:
     """A real journal's lines: a one-start, five-evaluation optimisation."""
     path = tmp_path / "good.jsonl"

@@ -9,9 +9,12 @@ than lose samples (keep-last would overwrite unacknowledged ones).
 
 from __future__ import annotations
 
+import re
 import struct
 
 import yaml
+
+from sma_nodes.errors import ParameterError
 
 FLOAT64 = "std_msgs/msg/Float64"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
@@ -114,3 +117,25 @@ def resolve(namespace: str, topic: str) -> str:
         return topic
     namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{namespace}/{topic}"
+
+
+_TOKEN = r"[A-Za-z_][A-Za-z0-9_]*"
+_NAME = re.compile(rf"/?{_TOKEN}(/{_TOKEN})*")
+
+
+def check_namespace(namespace: str, what: str = "namespace") -> str:
+    """A ROS namespace (``/rig1``, ``rig1/a``; ``/`` the root): tokens of letters, digits and
+    ``_`` not starting with a digit, separated by single ``/`` (rcl's rules), else a
+    ParameterError naming ``what`` and the value. Returns it unchanged."""
+    if namespace != "/" and not _NAME.fullmatch(str(namespace).rstrip("/") or "x/"):
+        raise ParameterError(what, namespace, "not a ROS namespace (e.g. /rig1: letters, "
+                             "digits and _ between single /, no token starting with a digit)")
+    return namespace
+
+
+def check_topic(topic: str, what: str = "topic") -> str:
+    """A ROS topic name (``/rig1/contraction``, ``contraction``), by the same rules."""
+    if not _NAME.fullmatch(str(topic)):
+        raise ParameterError(what, topic, "not a ROS topic name (e.g. /rig1/contraction: "
+                             "letters, digits and _ between single /)")
+    return topic

@@ -11,9 +11,21 @@ from pathlib import Path
 
 from sma_nodes.app.reports import check_report_folder, write_identify_report
 from sma_nodes.bags.signals import read_record
-from sma_nodes.core.identify import Identification, Noise, Record, identify
+from sma_nodes.core.identify import Identification, Noise, Record, check_fit_options, identify
 from sma_nodes.core.wirefile import WireFile, save_wire
-from sma_nodes.errors import SmaError
+from sma_nodes.errors import SmaError, UsageError
+from sma_nodes.files import check_new_folder
+
+
+def check_distinct_bags(bags: Sequence[str | Path]) -> None:
+    """Each bag once: the same folder given twice (by another spelling, or a file of it) would
+    count its samples twice and halve the standard errors."""
+    seen: dict[Path, str | Path] = {}
+    for bag in bags:
+        folder = (Path(bag).parent if Path(bag).is_file() else Path(bag)).resolve()
+        if folder in seen:
+            raise UsageError(f"BAG {bag}: the bag {seen[folder]} again (each bag counts once)")
+        seen[folder] = bag
 
 
 @dataclass
@@ -34,11 +46,15 @@ def run_identify(bags: Sequence[str | Path], fit: Sequence[str], base: WireFile 
                  progress: Callable[[str], None] = lambda _text: None) -> IdentifyRun:
     """Read ``bags``, fit ``fit``, and - only if the fit converged - write the wire file to
     ``out`` and the plots to ``report``. Existing files are refused before any work."""
+    check_fit_options(starts, seed, max_evaluations, max_step)
     out = Path(out) if out is not None else None
     if out is not None and out.exists():
         raise SmaError(f"{out} exists: not overwritten (choose another --out)")
     if report is not None:
+        if not Path(report).is_dir():
+            check_new_folder(report, "--report")  # a file there is refused before any work
         check_report_folder(Path(report), bags)
+    check_distinct_bags(bags)
     records = []
     for bag in bags:
         record = read_record(bag, namespace, grid)

@@ -259,11 +259,14 @@ def tune_job(config: RunConfig, settings: OptimiseSettings, space, spawn: bool =
 def new_run_folder(root: str | Path, pattern: str) -> Iterator[Path]:
     """A new folder ``root/<pattern with the time>`` for one run; removed again if the run
     fails before writing anything into it."""
+    made_root = not Path(root).exists()
     folder = new_folder(root, time.strftime(pattern))
     try:
         yield folder
     except BaseException:
         remove_if_empty(folder)
+        if made_root:  # nor the bags/ folder it made for it
+            remove_if_empty(root)
         raise
 
 

@@ -22,11 +22,15 @@ from sma_nodes.core.optimise import (
     OptimiseResult,
     check_budget,
     check_method,
+    check_seed,
     initial_points,
     optimise,
 )
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.core.space import SearchSpace
+from sma_nodes.engine.cluster import (
+    check_cluster as check_cluster,  # for the CLI (no engine import)
+)
 from sma_nodes.engine.cluster import make_pool
 from sma_nodes.engine.journal import JournalCost
 from sma_nodes.engine.parallel import RunPool, check_workers
@@ -60,6 +64,7 @@ class OptimiseSettings:
             raise ParameterError("backend", self.backend, f"must be one of {list(BACKENDS)}")
         check_method(self.method)
         check_budget(self.max_evaluations)
+        check_seed(self.seed)
         if (isinstance(self.starts, bool) or not isinstance(self.starts, int)
                 or self.starts < 1):
             raise ParameterError("starts", self.starts, "must be a whole number >= 1")

@@ -44,7 +44,13 @@ import numpy as np
 
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.costs import COSTS
-from sma_nodes.core.optimise import check_budget, check_method, initial_points, optimise
+from sma_nodes.core.optimise import (
+    check_budget,
+    check_method,
+    check_seed,
+    initial_points,
+    optimise,
+)
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave
 from sma_nodes.core.simulate import RunConfig, simulate
@@ -57,6 +63,12 @@ KINDS = ("relative", "range", "normal")
 NORMAL_CUT = 3.0  # normal draws are cut at +-3 standard deviations (a wire stays physical)
 GROUPS = {"wire": Wire, "surface": FodSurface}
 RESAMPLE = 100  # draws that may break a constraint (e.g. a_f > a_s) before giving up
+# The population is drawn (and held) whole before the search: 1,000 wires are drawn in ~2 s
+# and hold ~0.5 MiB (10,000: 20 s on the 2-core machine under load), and one evaluation is
+# then 1,000 runs a frequency (~7 s at the default run); 1e9 grew without bound, silently.
+# A band of 100 frequencies is a hundred runs a wire an evaluation.
+MAX_SAMPLES = 1_000
+MAX_FREQUENCIES = 100
 
 
 # ---------------------------------------------------------------- the controller adapter
@@ -117,8 +129,7 @@ class Population:
 
     def sample(self, count: int, seed: int | None) -> tuple[Member, ...]:
         """``count`` wires drawn with ``seed`` (the same seed, the same wires)."""
-        if count < 1:
-            raise ParameterError("population-samples", count, "must be >= 1")
+        check_samples(count)
         rng = np.random.default_rng([15, 0 if seed is None else int(seed)])
         return tuple(self._draw(rng) for _ in range(count))
 
@@ -248,15 +259,30 @@ def tail_mean(values: np.ndarray, level: float) -> float:
     return float(np.mean(np.sort(values)[-count:]))
 
 
+def check_samples(count: int) -> int:
+    """The number of wires drawn: 1 to ``MAX_SAMPLES``."""
+    if isinstance(count, bool) or int(count) != count or not 1 <= count <= MAX_SAMPLES:
+        raise ParameterError("population-samples", count, f"must be a whole number in [1, "
+                             f"{MAX_SAMPLES:,}] (each evaluation runs every wire at every "
+                             "frequency)")
+    return int(count)
+
+
 def check_band(frequencies: Sequence[float], aggregate: str,
                weights: Sequence[float] | None) -> tuple[tuple[float, ...], tuple | None]:
     """Validated frequencies and (normalised) weights."""
     band = tuple(float(f) for f in frequencies)
     if not band:
         raise ParameterError("frequencies", list(frequencies), "needs at least one frequency")
-    for f in band:
+    for k, f in enumerate(band):
         if not (math.isfinite(f) and f > 0.0):
             raise ParameterError("frequencies", f, "must be > 0 Hz")
+        if f in band[:k]:
+            raise ParameterError("frequencies", f, "is listed twice (each frequency counts "
+                                 "once in the band)")
+    if len(band) > MAX_FREQUENCIES:
+        raise ParameterError("frequencies", f"{len(band)} frequencies",
+                             f"at most {MAX_FREQUENCIES} (each evaluation runs every one)")
     if aggregate not in AGGREGATES:
         raise ParameterError("aggregate", aggregate, f"must be one of {list(AGGREGATES)}")
     if aggregate != "weighted":
@@ -380,10 +406,10 @@ class RobustSettings:
         parse_risk(self.risk)
         if self.cost not in COSTS:
             raise ParameterError("cost", self.cost, f"must be one of {list(COSTS)}")
-        if int(self.samples) < 1:
-            raise ParameterError("population-samples", self.samples, "must be >= 1")
+        check_samples(self.samples)
         check_method(self.method)
         check_budget(self.max_evaluations)
+        check_seed(self.seed)
         if self.starts < 1:
             raise ParameterError("starts", self.starts, "must be >= 1")
 

@@ -106,8 +106,13 @@ class Bag:
                 present = sorted(t for t, c in self.channels.items() if c.count())
                 raise BagError(f"{self.path}: no topic '{name}' with messages in the bag "
                                f"(it has {present or 'none'})")
-            return channel
-        return self.topic(key)
+        else:
+            channel = self.topic(key)
+        expected = topics.RECORDED.get(key, topics.SIGNALS.get(key.strip("/")))
+        if expected and channel.schema != expected:
+            raise BagError(f"{self.path}: the {key.strip('/')} topic {channel.topic} is "
+                           f"{channel.schema or 'of no known type'}, not {expected}")
+        return channel
 
     def topic(self, key: str) -> Channel:
         """The channel of rig topic ``key`` (matched on the last name component)."""

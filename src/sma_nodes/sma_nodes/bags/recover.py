@@ -33,12 +33,14 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> dict:
     ``<bag>_recovered``) must not exist."""
 
     folder, files, info = bag_files(path)
+    given = Path(path) if Path(path).is_file() else folder  # what messages name
     if any(f.suffix != ".mcap" for f in files):
-        raise BagError(f"{folder}: only MCAP bags can be recovered")
+        raise BagError(f"{given}: not an MCAP file; only MCAP bags can be recovered")
     scans = [scan_mcap(f) for f in files]  # validates every file, reports damage
-    if info is not None and not any(s.truncated for s in scans):
-        raise BagError(f"{folder}: the bag is complete (metadata.yaml and footer); nothing "
-                       "to recover")
+    if (info is not None or given != folder) and not any(s.truncated for s in scans):
+        raise BagError(f"{given}: the bag is complete ("
+                       f"{'its footer' if given != folder else 'metadata.yaml and footer'}); "
+                       "nothing to recover")
     target = Path(out) if out else folder.with_name(folder.name + "_recovered")
     if target.exists():
         raise BagError(f"{target}: exists; choose another --out (nothing is overwritten)")

@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 
 from sma_nodes import lifetime
-from sma_nodes.cli.parser import EXIT_USAGE, build_parser
+from sma_nodes.cli.parser import EXIT_USAGE, build_parser, one_line
 from sma_nodes.core.controllers import load_plugin
 from sma_nodes.errors import SmaError
 
@@ -35,11 +35,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             load_plugins(argv)
             args = build_parser().parse_args(argv)
             command = f"sma-rig {args.command}"
-            from sma_nodes.cli import commands  # deferred: see cli.parser
+            from sma_nodes.cli import commands, options  # deferred: see cli.parser
 
+            options.preflight(args)
             return getattr(commands, args.handler)(args)
         except (SmaError, ValueError, OSError) as error:
-            print(f"{command}: error: {error}", file=sys.stderr)
+            print(f"{command}: error: {one_line(str(error))}", file=sys.stderr)
             return EXIT_USAGE
         except MemoryError:
             print(f"{command}: error: out of memory (a run this long does not fit)",

@@ -49,6 +49,8 @@ def cmd_rig(args: argparse.Namespace) -> int:
 
     if args.realtime and args.controller == "external":
         raise UsageError("--realtime: --controller external runs in lockstep only")
+    if not 0 <= args.priority <= 99:
+        raise UsageError(f"--priority {args.priority}: must be in [0, 99]")
     run = cmd_realtime if args.realtime else cmd_simulate
     if args.bag:
         return run(args)
@@ -66,8 +68,6 @@ def cmd_realtime(args: argparse.Namespace) -> int:
 
     if args.attach:
         raise UsageError("--realtime starts its own nodes: it cannot --attach")
-    if not 0 <= args.priority <= 99:
-        raise UsageError(f"--priority {args.priority}: must be in [0, 99]")
     summary = run_realtime(config_from_args(args), args.bag, timing=args.timing,
                            priority=args.priority, executor=args.executor,
                            timeout=args.timeout, compose=args.compose)
@@ -110,7 +110,7 @@ def cmd_bag_recover(args: argparse.Namespace) -> int:
 def cmd_bag_layout(args: argparse.Namespace) -> int:
     from sma_nodes.bags.foxglove import layout
 
-    text = layout(args.namespace)
+    text = layout(args.namespace or "")
     if args.out:
         try:
             with open(args.out, "x", encoding="utf-8") as handle:

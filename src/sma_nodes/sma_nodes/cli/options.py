@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 
 from sma_nodes import topics
-from sma_nodes.app.optimise import OptimiseSettings, search_space
+from sma_nodes.app.optimise import OptimiseSettings, check_cluster, search_space
 from sma_nodes.app.robust import RobustSettings
 from sma_nodes.core import RunConfig
 from sma_nodes.core.schema import dump
@@ -16,6 +16,13 @@ from sma_nodes.core.simulate import run_specs
 from sma_nodes.core.space import SCALES, Dimension, SearchSpace
 from sma_nodes.core.wirefile import load_wire
 from sma_nodes.errors import UsageError
+
+
+def preflight(args: argparse.Namespace) -> None:
+    """Checks of single values that would otherwise come after slow imports (``app.jobs``)
+    or after work has begun: a cluster address answers (or is refused within seconds)."""
+    if getattr(args, "cluster", None):
+        check_cluster(args.cluster)
 
 
 def run_values(args: argparse.Namespace, with_controller: bool = True) -> dict:
@@ -45,7 +52,7 @@ def run_values(args: argparse.Namespace, with_controller: bool = True) -> dict:
     for item in args.set:
         name, sep, text = item.partition("=")
         if not sep or name not in specs:
-            raise UsageError(f"--set {item}: must be NAME=VALUE with NAME a run parameter of "
+            raise UsageError(f"--set {item!r}: must be NAME=VALUE with NAME a run parameter of "
                              f"{args.controller} (e.g. {', '.join(list(specs)[-3:])})")
         if name == "controller":
             raise UsageError("--set controller=...: use --controller")
@@ -116,6 +123,8 @@ def robust_settings(args: argparse.Namespace, config: RunConfig) -> RobustSettin
     if args.backend == "graph":
         raise UsageError("--frequencies/--population run in process or on --cluster, not "
                          "through --backend graph")
+    if config.reference.kind != "square":
+        raise UsageError("--frequencies/--population need a square wave, not a step")
     given = tuple(tuple(float(v) for v in x) for x in optimise_settings(args, config).given)
     return RobustSettings(
         float_list("--frequencies", args.frequencies) or (config.reference.frequency,),

@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 
+from sma_nodes import topics
 from sma_nodes.app.robust import AGGREGATES, RISKS
 from sma_nodes.core import controllers
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, GRIDS, Noise
 from sma_nodes.core.optimise import BUDGETS, DEFAULT_METHOD, METHODS
 from sma_nodes.core.timing import TIMINGS
+from sma_nodes.errors import ParameterError
 from sma_nodes.nodes.config import LIMITS, REFERENCE, SCHEME, SURFACE, WIRE
 
 EXIT_USAGE = 2
@@ -22,11 +25,30 @@ DESCRIPTION = ("the rig of an SMA wire: simulate, run through ROS, record and ev
                "optimise controllers, study, identify a wire")
 
 
+def one_line(message: str) -> str:
+    """An error message as one line: a typed value's newline, tab or other control character
+    is shown escaped (``\\n``), not printed."""
+    return re.sub(r"[\x00-\x1f\x7f]", lambda m: repr(m.group())[1:-1], message)
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error message."""
+    """argparse with a one-line error message; an empty value is refused naming its option
+    (never taken as "not given"), and ``-inf``, ``-1e5`` are values, not options."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(
+            r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)}\n")
+
+    def _get_value(self, action, arg_string):  # every option's and argument's value
+        if (isinstance(arg_string, str) and not arg_string.strip()
+                and action.nargs != argparse.PARSER):  # a command's own parser checks its words
+            raise argparse.ArgumentError(action, f"{arg_string!r}: an empty value (give one, "
+                                         "or leave the option out)")
+        return super()._get_value(action, arg_string)
 
 
 # ---------------------------------------------------------------- shared argument groups
@@ -38,8 +60,33 @@ def _spec_option(group, spec, *aliases: str) -> None:
     if spec.choices:
         kwargs.update(choices=spec.choices, metavar=None)
     else:
-        kwargs["type"] = spec.kind if spec.kind is not int else _whole
+        kwargs["type"] = {int: _whole, float: _real}.get(spec.kind, spec.kind)
     group.add_argument(spec.option, *aliases, **kwargs)
+
+
+def _real(text: str) -> float:
+    """A float option: a number that fits a double (``1e400`` is refused, not taken as inf)."""
+    number = float(text)  # a ValueError: argparse's "invalid float value: 'x'"
+    if math.isinf(number) and "inf" not in text.lower():
+        raise argparse.ArgumentTypeError(f"{text!r}: out of the range of a double")
+    return number
+
+
+_real.__name__ = "float"  # argparse names the type in its message
+
+
+def _namespace(text: str) -> str:
+    try:
+        return topics.check_namespace(text)
+    except ParameterError as error:
+        raise argparse.ArgumentTypeError(f"{text!r}: {error.reason}") from None
+
+
+def _topic(text: str) -> str:
+    try:
+        return topics.check_topic(text)
+    except ParameterError as error:
+        raise argparse.ArgumentTypeError(f"{text!r}: {error.reason}") from None
 
 
 def _whole(text: str) -> int:
@@ -93,7 +140,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, gains: bool = True) -> No
     if gains:
         for name, (spec, owners) in controller_options().items():
             option = "--" + name.replace("_", "-")
-            control.add_argument(option, dest=f"controller__{name}", type=float, default=None,
+            control.add_argument(option, dest=f"controller__{name}", type=_real, default=None,
                                  metavar="VALUE",
                                  help=f"{', '.join(owners)}: {spec.help()}")
     control.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -105,12 +152,12 @@ def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("through the ROS graph")
     group.add_argument("--executor", choices=("events", "single"), default="events",
                        help="rclpy executor of the node processes")
-    group.add_argument("--timeout", type=float, default=10.0,
+    group.add_argument("--timeout", type=_real, default=10.0,
                        help="seconds to wait for a peer before giving up")
-    group.add_argument("--attach", metavar="NAMESPACE",
+    group.add_argument("--attach", metavar="NAMESPACE", type=_namespace,
                        help="run on plant/controller/reference nodes already running under "
                        "NAMESPACE (started with the run's parameters) instead of starting them")
-    group.add_argument("--namespace", metavar="NS",
+    group.add_argument("--namespace", metavar="NS", type=_namespace,
                        help="--controller external: plant and reference start under NS, where "
                        "your controller runs (default /rig)")
     group.add_argument("--compose", action="store_true",
@@ -223,14 +270,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev = commands.add_parser("evaluate", help="J1, J2, J3 of a recorded run, from its bag "
                              "(any rig's: MCAP or SQLite3, grid or receipt stamps)")
     ev.add_argument("bag", help="bag folder or one of its files")
-    ev.add_argument("--namespace", help="the rig's namespace, if the bag holds several")
-    ev.add_argument("--reference-topic", metavar="TOPIC", help="default: */reference")
-    ev.add_argument("--contraction-topic", metavar="TOPIC", help="default: */contraction")
+    ev.add_argument("--namespace", type=_namespace,
+                    help="the rig's namespace, if the bag holds several")
+    ev.add_argument("--reference-topic", metavar="TOPIC", type=_topic,
+                    help="default: */reference")
+    ev.add_argument("--contraction-topic", metavar="TOPIC", type=_topic,
+                    help="default: */contraction")
     wave = ev.add_argument_group("square wave (default: the run record, else recovered "
                                  "from the recorded reference)")
-    wave.add_argument("--frequency", type=float, help="Hz")
+    wave.add_argument("--frequency", type=_real, help="Hz")
     wave.add_argument("--cycles", type=int)
-    wave.add_argument("--amplitude", type=float, help="q, mm")
+    wave.add_argument("--amplitude", type=_real, help="q, mm")
     ev.add_argument("--json", action="store_true")
     ev.set_defaults(handler="cmd_evaluate")
 
@@ -244,22 +294,22 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--json", action="store_true")
     rec.set_defaults(handler="cmd_bag_recover")
     lay = bag_commands.add_parser("layout", help="the Foxglove layout for a rig's topics")
-    lay.add_argument("--namespace", default="", help="the rig's namespace, e.g. /rig1")
+    lay.add_argument("--namespace", type=_namespace, help="the rig's namespace, e.g. /rig1")
     lay.add_argument("--out", metavar="FILE", help="write it here (a new file)")
     lay.set_defaults(handler="cmd_bag_layout")
 
     rep = commands.add_parser("replay", help="publish a recorded run's topics and /clock")
     rep.add_argument("bag", help="bag folder or its .mcap file")
-    rep.add_argument("--rate", type=float, default=1.0,
+    rep.add_argument("--rate", type=_real, default=1.0,
                      help="1 = recorded pace, 10 = ten times faster, 0 = as fast as possible")
     rep.add_argument("--topics", nargs="+", metavar="TOPIC",
                      help="rig topics to publish (default all: /clock reference current "
                      "contraction temperature)")
     rep.add_argument("--remap", action="append", metavar="FROM:=TO")
-    rep.add_argument("--namespace", help="publish under this namespace")
+    rep.add_argument("--namespace", type=_namespace, help="publish under this namespace")
     rep.add_argument("--wait-for", type=int, default=1,
                      help="start when every topic has this many subscribers")
-    rep.add_argument("--timeout", type=float, default=10.0)
+    rep.add_argument("--timeout", type=_real, default=10.0)
     rep.set_defaults(handler="cmd_replay")
 
     opt = commands.add_parser("optimise", help="optimal controller parameters for one cost and "
@@ -305,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default: the method's budget)")
     st.add_argument("--cycles", type=int, default=5)
     st.add_argument("--workers", type=int, default=None)
-    st.add_argument("--e-star", type=float, default=None,
+    st.add_argument("--e-star", type=_real, default=None,
                     help="e* of the bandwidth for every cost (default 0.5 J1, 0.05 J2/J3)")
     st.add_argument("--controllers", default="pid", metavar="NAME,...",
                     help="controllers to optimise and compare side by side, e.g. "
@@ -352,8 +402,8 @@ def add_identify_parsers(commands) -> None:
         "model open loop on the recorded current and grid; write the fitted wire file.")
     ident.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag folders (MCAP or "
                        "SQLite3), each an experiment starting at ambient temperature")
-    ident.add_argument("--namespace", help="the rig's namespace in the bags (when a bag holds "
-                       "several 'current' topics)")
+    ident.add_argument("--namespace", type=_namespace, help="the rig's namespace in the bags "
+                       "(when a bag holds several 'current' topics)")
     ident.add_argument("--fit", metavar="NAME,...", help="parameters to fit: a list "
                        "(x2,x3,convection) or changes to the default (+heat_capacity,-x5); "
                        f"default {','.join(DEFAULT_FIT)}; fittable: {', '.join(FITTABLE)}")
@@ -363,16 +413,16 @@ def add_identify_parsers(commands) -> None:
                        help="the fitted wire file (refused if it exists; default wire.yaml)")
     ident.add_argument("--report", metavar="DIR", help="write PNG plots here")
     noise = Noise()
-    ident.add_argument("--noise-contraction", type=float, default=noise.contraction,
+    ident.add_argument("--noise-contraction", type=_real, default=noise.contraction,
                        metavar="MM", help="contraction sensor noise, mm (weighs residuals)")
-    ident.add_argument("--noise-temperature", type=float, default=noise.temperature,
+    ident.add_argument("--noise-temperature", type=_real, default=noise.temperature,
                        metavar="C", help="temperature sensor noise, °C")
     ident.add_argument("--starts", type=int, default=8, help="at most this many starts (more "
                        "than the first only when its fit is poor)")
     ident.add_argument("--seed", type=int, default=1, help="seed of the random starts")
     ident.add_argument("--max-evaluations", type=int, default=None,
                        help="model runs per start (default: scipy's, 100 x parameters)")
-    ident.add_argument("--max-step", type=float, default=0.01, metavar="S",
+    ident.add_argument("--max-step", type=_real, default=0.01, metavar="S",
                        help="longest model step, s: longer sample intervals are sub-stepped")
     ident.add_argument("--grid", choices=GRIDS, default="auto",
                        help="the samples' times: the log stamps as they are, or the uniform "
@@ -384,17 +434,17 @@ def add_identify_parsers(commands) -> None:
     ex = commands.add_parser(
         "excite", help="an open-loop excitation run through the ROS graph, recorded (the "
         "experiment that collects identification data)")
-    ex.add_argument("--duration", type=float, default=120.0, help="seconds")
+    ex.add_argument("--duration", type=_real, default=120.0, help="seconds")
     ex.add_argument("--seed", type=int, default=1, help="seed of the random current levels")
     ex.add_argument("--bag", required=True, metavar="PATH", help="bag folder (must not exist)")
     ex.add_argument("--wire", metavar="FILE", help="the wire file the plant runs")
-    ex.add_argument("--dt", type=float, default=0.01, help="sample interval, s")
-    ex.add_argument("--hold-min", type=float, default=2.0, help="shortest hold of a level, s")
-    ex.add_argument("--hold-max", type=float, default=6.0, help="longest hold of a level, s")
-    ex.add_argument("--current-max", type=float, default=1.0, help="full current, A")
+    ex.add_argument("--dt", type=_real, default=0.01, help="sample interval, s")
+    ex.add_argument("--hold-min", type=_real, default=2.0, help="shortest hold of a level, s")
+    ex.add_argument("--hold-max", type=_real, default=6.0, help="longest hold of a level, s")
+    ex.add_argument("--current-max", type=_real, default=1.0, help="full current, A")
     ex.add_argument("--executor", choices=("events", "single"), default="events",
                     help="rclpy executor of the node processes")
-    ex.add_argument("--timeout", type=float, default=10.0,
+    ex.add_argument("--timeout", type=_real, default=10.0,
                     help="seconds to wait for a peer before giving up")
     ex.add_argument("--json", action="store_true")
     ex.set_defaults(handler="cmd_excite")

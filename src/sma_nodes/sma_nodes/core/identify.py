@@ -35,6 +35,7 @@ import numpy as np
 
 from sma_nodes.core.kernel import NS, njit, plant_step
 from sma_nodes.core.model import Plant
+from sma_nodes.core.optimise import check_budget, check_seed
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.wirefile import WireFile
 from sma_nodes.errors import ParameterError, SmaError
@@ -382,6 +383,17 @@ def _rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(values)))) if len(values) else math.nan
 
 
+def check_fit_options(starts: int, seed: int, max_evaluations: int | None,
+                      max_step: float | None) -> None:
+    """The fit's options, checked before any bag is read (scipy's own refusals name none)."""
+    if isinstance(starts, bool) or int(starts) != starts or starts < 1:
+        raise ParameterError("starts", starts, "must be a whole number >= 1")
+    check_seed(seed)
+    check_budget(max_evaluations)
+    if max_step is not None and not (math.isfinite(max_step) and 1e-6 <= max_step <= 10.0):
+        raise ParameterError("max_step", max_step, "must be in [1e-06, 10] s")
+
+
 def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
              base: WireFile | None = None, noise: Noise | None = None, starts: int = 8,
              seed: int = 1, max_evaluations: int | None = None, max_step: float | None = 0.01,
@@ -396,10 +408,7 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
     names = tuple(fit)
     if not records:
         raise DataError("no recorded data to identify from")
-    if int(starts) != starts or starts < 1:
-        raise ParameterError("starts", starts, "must be a whole number >= 1")
-    if max_step is not None and not (math.isfinite(max_step) and 1e-6 <= max_step <= 10.0):
-        raise ParameterError("max_step", max_step, "must be in [1e-06, 10] s")
+    check_fit_options(starts, seed, max_evaluations, max_step)
     problem = Problem(records, names, base, noise, max_step)
     n = len(names)
     if problem.size <= n:

@@ -110,6 +110,13 @@ def check_budget(max_evaluations: int | None, what: str = "max_evaluations") -> 
     return None if max_evaluations is None else int(max_evaluations)
 
 
+def check_seed(seed: int | None, what: str = "seed") -> int | None:
+    """A seed of numpy's generator: None (fresh entropy) or a whole number >= 0."""
+    if seed is not None and (isinstance(seed, bool) or int(seed) != seed or seed < 0):
+        raise ParameterError(what, seed, "must be a whole number >= 0")
+    return None if seed is None else int(seed)
+
+
 def default_budget(method: str) -> int:
     return BUDGETS[check_method(method)]
 

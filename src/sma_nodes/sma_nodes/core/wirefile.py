@@ -42,11 +42,29 @@ class WireFile:
         return document
 
 
+# identify writes ~1 KiB; PyYAML parses ~0.6 s a MiB on the 2-core machine (a 93 MB file took
+# 52 s), so a file above this is refused before it is read
+MAX_YAML_BYTES = 1 << 20
+
+
 def read_yaml(path: Path, what: str) -> object:
-    """The YAML document at ``path``, or one line naming the file (``what``: its kind)."""
+    """The YAML document at ``path`` (at most ``MAX_YAML_BYTES``), or one line naming the
+    file (``what``: its kind)."""
 
     try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
+        if path.is_dir():
+            raise SmaError(f"{path}: is a folder, not a {what}")
+        if path.exists() and not path.is_file():
+            raise SmaError(f"{path}: not a regular file, not a {what}")
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise SmaError(f"{path}: {size:,} bytes: too big for a {what} (at most "
+                           f"{MAX_YAML_BYTES:,}; identify writes about 1 KiB)")
+        with open(path, encoding="utf-8") as handle:  # bounded: a file that grew since
+            text = handle.read(MAX_YAML_BYTES + 1)
+        if len(text) > MAX_YAML_BYTES:
+            raise SmaError(f"{path}: too big for a {what} (at most {MAX_YAML_BYTES:,} bytes)")
+        return yaml.safe_load(text)
     except OSError as error:
         raise SmaError(f"{path}: cannot read the {what} ({error.strerror})") from None
     except (yaml.YAMLError, UnicodeDecodeError) as error:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import socket
 import warnings
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
@@ -29,7 +30,15 @@ from sma_nodes.errors import ParameterError
 
 CLUSTER_FORMS = "local:N (a LocalCluster of N worker processes) or tcp://HOST:PORT"
 CONNECT_TIMEOUT_S = 30.0
+PROBE_TIMEOUT_S = 3.0  # a scheduler's port that neither accepts nor refuses within this is down
 RETRIES = 3
+# local:N: N worker processes, each with its own interpreter, numba and kernels (~150 MiB);
+# runs are single-threaded and CPU-bound, so more than 4 a core only adds memory
+MAX_LOCAL_WORKERS_PER_CORE = 4
+
+
+def max_local_workers() -> int:
+    return MAX_LOCAL_WORKERS_PER_CORE * (os.cpu_count() or 1)
 
 
 def _run_batch(function: Callable[[Any], Any], batch: list) -> list:
@@ -58,12 +67,32 @@ def parse_cluster(address: str) -> tuple[str, int | str]:
     local = re.fullmatch(r"local:(\d+)", text)
     if local:
         workers = int(local.group(1))
-        if workers < 1:
-            raise ParameterError("cluster", address, "local:N needs N >= 1")
+        if not 1 <= workers <= max_local_workers():
+            raise ParameterError("cluster", address, f"local:N needs 1 <= N <= "
+                                 f"{max_local_workers()} ({MAX_LOCAL_WORKERS_PER_CORE} worker "
+                                 f"processes a core, {os.cpu_count() or 1} cores here)")
         return "local", workers
-    if re.fullmatch(r"(tcp|tls)://[^\s/:]+:\d+", text):
+    remote = re.fullmatch(r"(tcp|tls)://([^\s/:]+):(\d+)", text)
+    if remote:
+        if not 1 <= int(remote.group(3)) <= 65535:
+            raise ParameterError("cluster", address, "the port must be in [1, 65535]")
         return "remote", text
     raise ParameterError("cluster", address, f"must be {CLUSTER_FORMS}")
+
+
+def check_cluster(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """A cluster address that can be used: its form, and for tcp:// / tls:// a port that
+    accepts a connection (a refused or silent one is one ParameterError within ``timeout``,
+    where Dask's client would retry for its whole connect timeout)."""
+    kind, target = parse_cluster(address)
+    if kind == "remote":
+        host, port = str(target).split("://", 1)[1].rsplit(":", 1)
+        try:
+            socket.create_connection((host, int(port)), timeout=timeout).close()
+        except OSError as error:
+            reason = error.strerror or type(error).__name__
+            raise ParameterError("cluster", address, f"no Dask scheduler answers there "
+                                 f"({reason})") from None
 
 
 class DaskPool:
@@ -72,6 +101,7 @@ class DaskPool:
     def __init__(self, address: str, retries: int = RETRIES,
                  timeout: float = CONNECT_TIMEOUT_S) -> None:
         kind, target = parse_cluster(address)
+        check_cluster(address)
         from distributed import Client, LocalCluster  # deferred: see _warm_plugin
 
         self.address = address

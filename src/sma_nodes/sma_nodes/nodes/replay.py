@@ -51,7 +51,6 @@ class ReplayNode(RigNode):
         self.times, self.which, self.payloads = timeline(read_bag(self.param("bag")), keys)
         self.pubs = [self.create_publisher(MESSAGE_TYPES[k], renames.get(k, k), DATA_QOS)
                      for k in keys]
-        self.get_logger().info(f"replay ready: {len(self.payloads)} messages on {keys}")
 
     def wait_for_subscribers(self, executor, stop) -> None:
         wanted = self.param("wait_for_subscribers")
@@ -61,8 +60,11 @@ class ReplayNode(RigNode):
                 return
             if time.monotonic() > deadline:
                 missing = [p.topic_name for p in self.pubs if p.get_subscription_count() < wanted]
-                raise SmaError(f"no subscriber on {missing} after {self.param('timeout')} s")
+                raise SmaError(f"waited {self.param('timeout'):g} s (timeout) for {wanted} "
+                               f"subscriber(s) on each topic: none on {', '.join(missing)}")
             executor.spin_once(timeout_sec=0.05)
+        # said once it starts, so that a replay nobody listens to ends with its one line
+        self.get_logger().info(f"replaying {len(self.payloads)} messages on {self.keys}")
 
     def play(self, executor, stop) -> int:
         """Publish every message at its time; return how many were published."""
