@@ -104,8 +104,9 @@ class Bag:
             channel = self.channels.get(name)
             if channel is None or not channel.count():
                 present = sorted(t for t, c in self.channels.items() if c.count())
-                raise BagError(f"{self.path}: no topic '{name}' with messages in the bag "
-                               f"(it has {present or 'none'})")
+                where = f" under namespace '{namespace}'" if not topic else ""
+                raise BagError(f"{self.path}: no {key.strip('/')} topic '{name}'{where} with "
+                               f"messages in the bag (it has {present or 'none'})")
         else:
             channel = self.topic(key)
         expected = topics.RECORDED.get(key, topics.SIGNALS.get(key.strip("/")))

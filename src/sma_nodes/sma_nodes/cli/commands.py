@@ -117,6 +117,8 @@ def cmd_bag_layout(args: argparse.Namespace) -> int:
                 handle.write(text)
         except FileExistsError:
             raise UsageError(f"--out {args.out}: exists; not overwritten") from None
+        except OSError as error:
+            raise UsageError(f"--out {args.out}: {error.strerror}") from None
     else:
         print(text, end="")
     return 0

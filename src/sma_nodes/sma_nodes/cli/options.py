@@ -65,7 +65,11 @@ def config_from_args(args: argparse.Namespace, with_controller: bool = True) -> 
     if "dt" in values and values.get("scheme", "v-fd") in ("v-fd", "v-rk4", "v-rkfd"):
         raise UsageError(f"--dt applies to the fixed schemes fd and rk4, not "
                          f"{values.get('scheme', 'v-fd')!r}")
-    return RunConfig.from_values(values)
+    config = RunConfig.from_values(values)
+    for spec in run_specs(values["controller"]):  # also those this run does not use
+        if spec.name in values:  # (--duration -1 with a square wave)
+            spec.check(values[spec.name])
+    return config
 
 
 def check_attach(args: argparse.Namespace) -> None:

@@ -75,6 +75,15 @@ def _real(text: str) -> float:
 _real.__name__ = "float"  # argparse names the type in its message
 
 
+def _timeout(text: str) -> float:
+    """Seconds to wait for a peer or subscriber: in [0.01, 3600] (as the nodes declare it),
+    checked also where the option is not used (an in-process run)."""
+    seconds = _real(text)
+    if not (math.isfinite(seconds) and 0.01 <= seconds <= 3600.0):
+        raise argparse.ArgumentTypeError(f"timeout = {seconds!r}: must be in [0.01, 3600] s")
+    return seconds
+
+
 def _namespace(text: str) -> str:
     try:
         return topics.check_namespace(text)
@@ -152,7 +161,7 @@ def add_graph_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("through the ROS graph")
     group.add_argument("--executor", choices=("events", "single"), default="events",
                        help="rclpy executor of the node processes")
-    group.add_argument("--timeout", type=_real, default=10.0,
+    group.add_argument("--timeout", type=_timeout, default=10.0,
                        help="seconds to wait for a peer before giving up")
     group.add_argument("--attach", metavar="NAMESPACE", type=_namespace,
                        help="run on plant/controller/reference nodes already running under "
@@ -309,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--namespace", type=_namespace, help="publish under this namespace")
     rep.add_argument("--wait-for", type=int, default=1,
                      help="start when every topic has this many subscribers")
-    rep.add_argument("--timeout", type=_real, default=10.0)
+    rep.add_argument("--timeout", type=_timeout, default=10.0)
     rep.set_defaults(handler="cmd_replay")
 
     opt = commands.add_parser("optimise", help="optimal controller parameters for one cost and "
@@ -444,7 +453,7 @@ def add_identify_parsers(commands) -> None:
     ex.add_argument("--current-max", type=_real, default=1.0, help="full current, A")
     ex.add_argument("--executor", choices=("events", "single"), default="events",
                     help="rclpy executor of the node processes")
-    ex.add_argument("--timeout", type=_real, default=10.0,
+    ex.add_argument("--timeout", type=_timeout, default=10.0,
                     help="seconds to wait for a peer before giving up")
     ex.add_argument("--json", action="store_true")
     ex.set_defaults(handler="cmd_excite")
