@@ -55,7 +55,7 @@ def run_values(args: argparse.Namespace, with_controller: bool = True) -> dict:
             raise UsageError(f"--set {item!r}: must be NAME=VALUE with NAME a run parameter of "
                              f"{args.controller} (e.g. {', '.join(list(specs)[-3:])})")
         if name == "controller":
-            raise UsageError("--set controller=...: use --controller")
+            raise UsageError(f"--set {item!r}: the controller is chosen with --controller")
         values[name] = specs[name].parse(text)
     return values
 

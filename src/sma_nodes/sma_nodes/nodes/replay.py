@@ -44,6 +44,12 @@ class ReplayNode(RigNode):
                 if ":=" not in rule:
                     raise ParameterError("remap", rule, "must be FROM:=TO")
                 source, target = rule.split(":=", 1)
+                if source not in keys:
+                    raise ParameterError("remap", rule, f"FROM must be one of {keys}")
+                try:
+                    topics.check_topic(target)
+                except ParameterError as error:
+                    raise ParameterError("remap", rule, f"TO is {error.reason}") from None
                 renames[source] = target
         if not self.param("bag"):
             raise ParameterError("bag", "", "the bag to replay is required")
