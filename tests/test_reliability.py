@@ -111,6 +111,18 @@ ROBUST = ["optimise", *FAST, "--frequencies", "1,2", "--workers", "1"]
     (["simulate", *FAST, "--amplitude", "1e400"], "--amplitude: '1e400': out of the range"),
     (["rig", *FAST, "--priority", "100"], "--priority 100: must be in [0, 99]"),
     (["simulate", *FAST, "--wire", "/dev/zero"], "/dev/zero: not a regular file"),
+    # found by the sweep: options a run does not use, study's, outputs in missing folders
+    (["simulate", *FAST, "--duration", "-1"], "duration = -1.0: must be in [0.001"),
+    (["simulate", *FAST, "--timeout", "nan"], "timeout = nan: must be in [0.01, 3600] s"),
+    (["optimise", *FAST, "--start", "-1,0,0"], "--start kp = -1.0: must be in [0, 1000]"),
+    (["optimise", *FAST, "--journal", "."], "--journal .: is a folder"),
+    (["optimise", *FAST, "--journal", "nodir/j.jsonl"], "the folder nodir does not exist"),
+    ([*ROBUST, "--plot", "nodir/x.png"], "--plot nodir/x.png: the folder nodir does not exist"),
+    (["study", "--starts", "0"], "starts = 0: must be a whole number >= 1"),
+    (["study", "--seed", "-5"], "seed = -5: must be a whole number >= 0"),
+    (["study", "--cycles", "0"], "cycles = 0: must be a whole number >= 1"),
+    (["study", "--e-star", "-1"], "e_star = -1.0: must be > 0"),
+    (["bag", "layout", "--out", "nodir/x.json"], "--out nodir/x.json: No such file"),
 ])
 def test_bad_input_is_refused_before_any_work(capsys, tmp_path, monkeypatch, args, message):
     """Issue 29's sweep, each case: one line naming the option and the value, status 2, and

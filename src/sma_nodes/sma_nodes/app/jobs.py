@@ -8,6 +8,7 @@ lines)."""
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -39,12 +40,12 @@ from sma_nodes.core import RunConfig, Step, simulate
 from sma_nodes.core import controllers as registry
 from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.identify import Noise, parse_fit
-from sma_nodes.core.optimise import check_budget, check_method
+from sma_nodes.core.optimise import check_budget, check_method, check_seed
 from sma_nodes.core.thesis import thesis_row as _thesis_row
 from sma_nodes.core.wirefile import WireFile, load_wire
 from sma_nodes.engine.parallel import check_workers
 from sma_nodes.engine.tracking import study_pool
-from sma_nodes.errors import UsageError
+from sma_nodes.errors import ParameterError, UsageError
 from sma_nodes.files import (
     check_new_file,
     check_new_folder,
@@ -303,6 +304,8 @@ def robust_job(config: RunConfig, settings: RobustSettings, population: str | No
     (``population``: its file, default the thesis's tolerances), journaled and plotted."""
     if plot and Path(plot).exists():
         raise UsageError(f"--plot {plot} exists: not overwritten (choose another path)")
+    if plot and not Path(plot).parent.is_dir():
+        raise UsageError(f"--plot {plot}: the folder {Path(plot).parent} does not exist")
     if config.reference.kind != "square":
         raise UsageError("--frequencies/--population need a square wave, not a step")
     wires = load_population(population) if population else Population()
@@ -329,6 +332,14 @@ def study_job(out: str, force: bool = False, starts: int = 8, seed: int = 1, cyc
     """``sma-rig study``: Tables 6.1-6.3 re-optimised for each controller, cross-evaluated,
     bandwidths, and the report written to ``out`` (new or empty unless ``force``)."""
     check_workers(workers)
+    check_method(method)
+    check_budget(max_evaluations)
+    check_seed(seed)
+    for name, value in (("starts", starts), ("cycles", cycles)):
+        if isinstance(value, bool) or int(value) != value or value < 1:
+            raise ParameterError(name, value, "must be a whole number >= 1")
+    if e_star is not None and not (math.isfinite(e_star) and e_star > 0):
+        raise ParameterError("e_star", e_star, "must be > 0 (a cost level)")
     if not force:
         check_new_folder(out, "--out")
     if not controllers or len(set(controllers)) != len(controllers):

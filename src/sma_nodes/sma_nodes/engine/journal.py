@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from sma_nodes.errors import SmaError
+from sma_nodes.errors import SmaError, UsageError
 
 # an entry's line as stored -> (key, value), or None if the line is not an entry
 Decode = Callable[[Any], "tuple[Any, Any] | None"]
@@ -31,6 +31,11 @@ class Journal:
     def __init__(self, path: str | Path, header: dict, decode: Decode,
                  what: str = "optimisation") -> None:
         self.path = Path(path)
+        if self.path.is_dir():
+            raise UsageError(f"--journal {self.path}: is a folder; give a file path")
+        if not self.path.parent.is_dir():
+            raise UsageError(f"--journal {self.path}: the folder {self.path.parent} does not "
+                             "exist")
         self.header = header = json.loads(json.dumps(header))  # compare as stored
         self.entries: dict = {}
         if self.path.exists() and self.path.stat().st_size:
