@@ -159,6 +159,7 @@ def test_a_controller_of_another_package_is_found_through_its_entry_point(tmp_pa
     ("raise RuntimeError('boom')", "failed while it was imported (RuntimeError: boom)"),
     ("import sys\nsys.exit(3)", "exited (status 3) while it was imported"),
     ("def (", "failed while it was imported (SyntaxError"),
+    ("raise KeyboardInterrupt", "raised KeyboardInterrupt while it was imported"),
     ((TESTS / "toy_controller.py").read_text().replace('"toy-p"', '"pid"'),
      "controller = 'pid': is registered by sma_nodes.core.controllers.pid already"),
 ])

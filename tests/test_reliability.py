@@ -123,6 +123,10 @@ ROBUST = ["optimise", *FAST, "--frequencies", "1,2", "--workers", "1"]
     (["study", "--cycles", "0"], "cycles = 0: must be a whole number >= 1"),
     (["study", "--e-star", "-1"], "e_star = -1.0: must be > 0"),
     (["bag", "layout", "--out", "nodir/x.json"], "--out nodir/x.json: No such file"),
+    (["identify", str(SAMPLE_BAG), "--fit", "x2,x2"], "--fit = 'x2,x2': names x2 twice"),
+    (["identify", str(SAMPLE_BAG), "--out", "nodir/w.yaml"], "the folder nodir does not exist"),
+    (["main", *FAST, "--bag-dir", "existing.txt"], "bag_dir = 'existing.txt': exists and is not"),
+    (["optimise", *FAST, "--bounds", "kp=5:1"], "bounds = 'kp=5:1': kp.high = 1.0: must be >"),
 ])
 def test_bad_input_is_refused_before_any_work(capsys, tmp_path, monkeypatch, args, message):
     """Issue 29's sweep, each case: one line naming the option and the value, status 2, and

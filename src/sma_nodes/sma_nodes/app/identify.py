@@ -50,6 +50,8 @@ def run_identify(bags: Sequence[str | Path], fit: Sequence[str], base: WireFile 
     out = Path(out) if out is not None else None
     if out is not None and out.exists():
         raise SmaError(f"{out} exists: not overwritten (choose another --out)")
+    if out is not None and not out.parent.is_dir():
+        raise SmaError(f"--out {out}: the folder {out.parent} does not exist")
     if report is not None:
         if not Path(report).is_dir():
             check_new_folder(report, "--report")  # a file there is refused before any work

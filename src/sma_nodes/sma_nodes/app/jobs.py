@@ -343,7 +343,7 @@ def study_job(out: str, force: bool = False, starts: int = 8, seed: int = 1, cyc
     if not force:
         check_new_folder(out, "--out")
     if not controllers or len(set(controllers)) != len(controllers):
-        raise UsageError(f"--controllers {','.join(controllers)}: a comma-separated list of "
+        raise UsageError(f"--controllers {','.join(controllers)!r}: a comma-separated list of "
                          "distinct controllers")
     for name in controllers:
         registry.get(name)

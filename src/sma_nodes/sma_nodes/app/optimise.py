@@ -69,6 +69,8 @@ class OptimiseSettings:
                 or self.starts < 1):
             raise ParameterError("starts", self.starts, "must be a whole number >= 1")
         check_workers(self.workers)
+        if Path(self.bag_dir).exists() and not Path(self.bag_dir).is_dir():
+            raise ParameterError("bag_dir", str(self.bag_dir), "exists and is not a folder")
 
     @classmethod
     def from_options(cls, space: SearchSpace, start: Sequence = (), /,
@@ -254,7 +256,10 @@ def search_space(config: RunConfig, bounds: Sequence[str] = ()) -> SearchSpace:
             low_value, high_value = float(low), float(high)
         except ValueError:
             raise ParameterError("bounds", spec, "takes NAME=LOW:HIGH, e.g. kp=0:50") from None
-        space = space.with_bounds(name.strip(), low_value, high_value)
+        try:
+            space = space.with_bounds(name.strip(), low_value, high_value)
+        except ParameterError as error:
+            raise ParameterError("bounds", spec, str(error)) from None
     return space
 
 

@@ -261,13 +261,17 @@ def parse_fit(spec: str | Sequence[str] | None) -> tuple[str, ...]:
                              "change the default list with signed items (+heat_capacity,-x5), "
                              "not both")
     names = list(DEFAULT_FIT) if all(signed) else []
+    bare_items = [item.lstrip("+-").rpartition(".")[2] for item in items]
+    for bare in bare_items:
+        if bare_items.count(bare) > 1:
+            raise ParameterError("--fit", spec, f"names {bare} twice")
     for item in items:
         sign, name = (item[0], item[1:]) if item[0] in "+-" else ("+", item)
         group, _, bare = name.rpartition(".")
         if bare in HELD:
             raise ParameterError("--fit", name, f"cannot be fitted: {HELD[bare]}")
         if bare not in FITTABLE or (group and group != FITTABLE[bare][0]):
-            raise ParameterError("--fit", name, "unknown parameter (fittable: "
+            raise ParameterError("--fit", item, "unknown parameter (fittable: "
                                  f"{', '.join(FITTABLE)})")
         if sign == "+" and bare not in names:
             names.append(bare)

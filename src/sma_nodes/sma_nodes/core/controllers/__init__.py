@@ -34,6 +34,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from sma_nodes import lifetime
 from sma_nodes.core.params import FodSurface, Wire, _Validated
 from sma_nodes.core.schema import Spec, specs
 from sma_nodes.core.space import Dimension, SearchSpace
@@ -172,6 +173,11 @@ def load_plugin(module: str, named: str = "") -> None:
         raise
     except ImportError as error:
         raise ParameterError("plugin", what, f"cannot be imported ({error})") from None
+    except KeyboardInterrupt:
+        if lifetime.signalled() is not None:  # a real Ctrl-C / SIGTERM while it imported
+            raise
+        raise ParameterError("plugin", what, "raised KeyboardInterrupt while it was "
+                             "imported") from None
     except SystemExit as error:
         raise ParameterError("plugin", what, f"exited (status {error.code}) while it was "
                              "imported") from None
