@@ -231,7 +231,7 @@ def test_a_controller_that_never_appears_is_named_and_nothing_is_left_running(na
 
 @pytest.mark.parametrize(("args", "message"), [
     (["optimise", "--controller", "external", "--backend", "graph"], "--tune NAME:LOW:HIGH"),
-    (["optimise", "--tune", "kp:0:1"], "--tune tunes a foreign controller's parameters"),
+    (["optimise", "--tune", "kp:0:1"], "--tune kp:0:1: tunes a foreign controller's parameters"),
     (["optimise", "--controller", "external", "--backend", "graph", "--tune", "kp:0"],
      "--tune 'kp:0': expected NAME:LOW:HIGH"),
     (["optimise", "--controller", "external", "--backend", "graph", "--tune", "kp:1:0"],

@@ -279,6 +279,8 @@ def compare_job(config: RunConfig, settings: OptimiseSettings, methods: Sequence
     if settings.backend != "inproc" or settings.journal:
         raise UsageError("--compare runs in process: drop --backend graph and --journal")
     methods = tuple(check_method(m) for m in methods)
+    if len(set(methods)) != len(methods):  # before the first progress line
+        raise ParameterError("compare", ",".join(methods), "names a method twice")
     check_budget(seeds, "seeds")
     check_budget(budget, "budget")
     path = Path(plot or f"compare_{settings.cost}.png")

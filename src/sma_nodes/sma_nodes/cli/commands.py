@@ -148,8 +148,9 @@ def cmd_optimise(args: argparse.Namespace) -> int:
     if args.controller == "external":
         return cmd_tune_external(args)
     if args.tune:
-        raise UsageError("--tune tunes a foreign controller's parameters: add --controller "
-                         "external (a registered controller's parameters are tuned without it)")
+        raise UsageError(f"--tune {args.tune[0]}: tunes a foreign controller's parameters: "
+                         "add --controller external (a registered controller's parameters "
+                         "are tuned without it)")
     if args.frequencies or args.population or args.population_samples is not None:
         return cmd_robust(args)
     if args.cluster and (args.journal or args.backend == "graph"):
