@@ -103,61 +103,6 @@ class CostAccumulator:
         return Costs(j1, j1 / self._energy, j2, j2n, j3, j3n)
 
 
-class PartialCost:
-    """A lower bound of one cost (J1, J2 or J3, not normalized) from a run's samples so far:
-    each cost is a sum of non-negative terms that only grows as the run goes on (J1 over the
-    intervals, J2 over the switch times passed, J3 over the pairs of consecutive switch times
-    passed), so a partial cost above a threshold proves the whole run's cost is above it too.
-    Fed segments in time order; a segment may start with the last sample of the previous one.
-    The sums are not those of ``CostAccumulator`` to the bit (another order): callers keep a
-    margin (``simulate.CUT_MARGIN``)."""
-
-    def __init__(self, reference: Reference, cost: str, travel: float = DELTA_Y_D) -> None:
-        if cost not in COSTS:
-            raise SmaError(f"unknown cost {cost!r}")
-        self.cost, self.travel = cost, travel
-        targets = reference.targets()
-        switches = reference.switch_times_ns()[1:]
-        self._switches = switches if targets is not None else switches[:0]
-        self._targets = targets
-        self._switch_y: list[float] = []
-        self._last_t: int | None = None
-        self._last_e2 = 0.0
-        self.total = 0.0
-
-    def feed(self, t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> float:
-        """Add a segment of samples; the partial cost so far."""
-        if self._last_t is not None and len(t_ns) and int(t_ns[0]) == self._last_t:
-            t_ns, r, y = t_ns[1:], r[1:], y[1:]
-        if not len(t_ns):
-            return self.total
-        if self.cost == "j1":
-            from sma_nodes.core.kernel import error_integral
-
-            e0 = float(r[0] - y[0]) ** 2
-            self.total += error_integral(t_ns, r, y)
-            if self._last_t is not None:
-                self.total += 0.5 * (self._last_e2 + e0) * (int(t_ns[0]) - self._last_t) * 1e-9
-            self._last_e2 = float(r[-1] - y[-1]) ** 2
-        else:
-            passed = len(self._switch_y)
-            index = np.searchsorted(t_ns, self._switches[passed:])
-            for k, i in enumerate(index):
-                if i >= len(t_ns) or t_ns[i] != self._switches[passed + k]:
-                    break
-                self._switch_y.append(float(y[i]))
-            new = len(self._switch_y)
-            if self.cost == "j2":
-                for k in range(passed, new):
-                    self.total += (self._switch_y[k] - self._targets[k]) ** 2
-            else:
-                for k in range(max(passed, 1), new):
-                    travel = abs(self._switch_y[k] - self._switch_y[k - 1])
-                    self.total += (travel - self.travel) ** 2
-        self._last_t = int(t_ns[-1])
-        return self.total
-
-
 def compute_costs(reference: Reference, t_ns: np.ndarray, r: np.ndarray,
                   y: np.ndarray) -> Costs:
     """Costs of a whole recorded or simulated trajectory."""

@@ -224,18 +224,6 @@ def _run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant,
     return m
 
 
-@njit(cache=True)
-def error_integral(t_ns, r, y):
-    """The trapezoid sum of (r - y)^2 dt over samples of a segment (J1's terms; for the
-    partial cost of a run that may be cut, ``costs.PartialCost``)."""
-    total = 0.0
-    for k in range(len(t_ns) - 1):
-        e0 = r[k] - y[k]
-        e1 = r[k + 1] - y[k + 1]
-        total += 0.5 * (e0 * e0 + e1 * e1) * ((t_ns[k + 1] - t_ns[k]) * NS)
-    return total
-
-
 _BOUND: dict = {}
 
 

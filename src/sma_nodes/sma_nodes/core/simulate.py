@@ -4,7 +4,6 @@ that a run of any length needs bounded memory; and ``RunConfig``, everything a r
 from __future__ import annotations
 
 import functools
-import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
@@ -14,7 +13,7 @@ import numpy as np
 from sma_nodes.core import controllers, kernel
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
-from sma_nodes.core.costs import CostAccumulator, Costs, PartialCost
+from sma_nodes.core.costs import CostAccumulator, Costs
 from sma_nodes.core.model import Controller, Plant
 from sma_nodes.core.params import CurrentLimits, FodSurface, Wire
 from sma_nodes.core.reference import (
@@ -177,12 +176,11 @@ class Trajectory:
 class RunResult:
     """Costs and timing of a run; the trajectory when it was asked for."""
 
-    costs: Costs | None  # None: the run was cut (``cut``)
+    costs: Costs
     steps: int
     sim_time_s: float
     wall_time_s: float
     trajectory: Trajectory | None = None
-    cut: float | None = None  # the partial cost above ``until``'s threshold where it stopped
 
     def summary(self) -> dict:
         return {**self.costs.as_dict(), "steps": self.steps, "sim_time_s": self.sim_time_s,
@@ -190,9 +188,6 @@ class RunResult:
 
 
 ChunkSink = Callable[[Trajectory], None]
-CUT_SEGMENTS = 4      # a run that may be cut checks its partial cost this many times
-CUT_MARGIN = 1e-9     # and stops when it exceeds the threshold by this much (relative): the
-# partial sum's rounding differs from the whole run's, by ~1e-12 for these lengths
 CACHED_STEPS = 1 << 18  # grids of runs up to this long are cached (optimisers repeat them)
 
 
@@ -220,19 +215,9 @@ def grid_chunks(scheme: Scheme, reference: Reference, chunk_steps: int) -> Itera
 
 
 def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink | None = None,
-             chunk_steps: int = CHUNK_STEPS, until: tuple[str, float] | None = None
-             ) -> RunResult:
-    """Run the closed loop over the whole reference; stream samples to ``sink`` in time order.
-
-    ``until = (cost, threshold)``: stop as soon as the run's partial ``cost`` (J1, J2 or J3,
-    not normalized; ``costs.PartialCost``) exceeds ``threshold``, and return ``costs=None``
-    and the partial cost as ``cut`` (which is then above the threshold, as is the whole run's
-    cost). A run that is not cut is the very run without ``until``: the kernel steps the same
-    samples in the same order, only in ``CUT_SEGMENTS`` calls, and its costs are equal to
-    the bit."""
+             chunk_steps: int = CHUNK_STEPS) -> RunResult:
+    """Run the closed loop over the whole reference; stream samples to ``sink`` in time order."""
     start = time.perf_counter()
-    partial = PartialCost(config.reference, until[0]) if until is not None else None
-    limit = until[1] * (1.0 + CUT_MARGIN) + 1e-300 if until is not None else math.inf
     plant = Plant(config.wire, config.surface)
     controller = Controller(config.controller, config.limits, config.wire, config.surface)
     step = kernel.first_class(controller.spec.step)
@@ -255,26 +240,16 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
         current = np.empty(m + 1)
         y[0] = plant.contraction
         temperature[0] = plant.temperature
-        done = checked = 0
-        segment = m if partial is None else max(1, -(-m // CUT_SEGMENTS))
+        done = 0
         while done < m:
             pre = plant.preisach
-            end = min(m, done + segment)
             done += kernel.run_steps(step, controller.packed, controller.state,
-                                     controller.packed_limits, t_ns[done:end + 1], r[done:],
+                                     controller.packed_limits, t_ns[done:], r[done:],
                                      rk4[done:], plant.packed, pre.packed, plant.state,
                                      pre.stairs, pre.meta, y[done:], temperature[done:],
                                      current[done:])
-            if done < end:
+            if done < m:
                 pre.grow()
-            elif partial is not None and partial.feed(t_ns[checked:done + 1],
-                                                      r[checked:done + 1],
-                                                      y[checked:done + 1]) > limit:
-                return RunResult(costs=None, steps=steps + done,
-                                 sim_time_s=int(t_ns[done]) * 1e-9,
-                                 wall_time_s=time.perf_counter() - start, cut=partial.total)
-            else:
-                checked = done
         if pending is not None:  # its final sample is this chunk's first
             emit(Trajectory(*(getattr(pending, name)[:-1] for name in TRAJECTORY_FIELDS)))
         pending = Trajectory(t_ns, r, y, temperature, current)
@@ -294,13 +269,6 @@ def run_cost(config: RunConfig, cost: str, normalized: bool = False) -> float:
     return simulate(config).costs.value(cost, normalized)
 
 
-def run_cost_until(config: RunConfig, cost: str, threshold: float) -> float:
-    """The cost of one run (not normalized), or - once its partial cost exceeds ``threshold``
-    - that partial cost, a value above ``threshold`` (the run stopped there)."""
-    result = simulate(config, until=(cost, threshold))
-    return result.cut if result.costs is None else result.costs.value(cost)
-
-
 @dataclass(frozen=True)
 class RunCost:
     """x -> cost of a run of ``config`` with the controller's parameters from the vector ``x``:
@@ -318,13 +286,6 @@ class RunCost:
 
     def __call__(self, x) -> float:
         return run_cost(self.run_config(x), self.cost, self.normalized)
-
-    def cost_until(self, x, threshold: float) -> float:
-        """The cost, or a value above ``threshold`` from a run cut short once its partial cost
-        exceeds it (what a search that only compares with ``threshold`` needs to know)."""
-        if self.normalized or not math.isfinite(threshold):
-            return self(x)
-        return run_cost_until(self.run_config(x), self.cost, threshold)
 
     def costs(self, x) -> Costs:
         return simulate(self.run_config(x)).costs
