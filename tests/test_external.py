@@ -243,3 +243,14 @@ def test_a_controller_that_never_appears_is_named_and_nothing_is_left_running(na
 def test_bad_external_options_give_one_line(args, message):
     one_line_error(sma_rig(*args, ok=False), message)
 
+
+
+def test_an_existing_csv_is_refused_before_a_foreign_run_starts(namespace, tmp_path):
+    """No controller is running: the refusal of --csv must come first, before any node starts
+    or the bag folder is made (otherwise the run would wait for the controller and fail)."""
+    existing = tmp_path / "run.csv"
+    existing.write_text("t,r,y,T,i\n")
+    bag = tmp_path / "bag"
+    one_line_error(sma_rig("rig", "--controller", "external", "--namespace", namespace, *RUN,
+                           "--bag", str(bag), "--csv", str(existing), ok=False), "--csv")
+    assert existing.read_text() == "t,r,y,T,i\n" and not bag.exists()

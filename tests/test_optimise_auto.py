@@ -1,7 +1,6 @@
 """The default optimiser, ``auto`` (issue 26): it finds the global optimum where the 8-start
 Nelder-Mead does not, says how sure it is (``agreement``), is reproducible and independent of
-the pool; ``nelder-mead`` is unchanged to the bit; a run cut at a search's threshold changes
-none of the search's decisions."""
+the pool, and returns its best run on any budget; ``nelder-mead`` is unchanged to the bit."""
 
 import json
 import math
@@ -21,41 +20,11 @@ from sma_nodes.core.optimise import (
     optimise,
     simplex_search,
 )
-from sma_nodes.core.reference import Step
-from sma_nodes.core.simulate import RunCost, simulate
+from sma_nodes.core.simulate import RunCost
 from sma_nodes.engine.parallel import RunPool
 
 HARD = RunConfig(SquareWave(0.25, 2), Gains(0.0, 0.0, 0.0))  # the issue's case
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-class Plain:
-    """An objective without ``cost_until``: every run whole."""
-
-    def __init__(self, evaluate) -> None:
-        self.evaluate = evaluate
-
-    def __call__(self, x):
-        return self.evaluate(x)
-
-
-class Traced:
-    """Remembers every point asked for (and the thresholds), passes ``cost_until`` on."""
-
-    def __init__(self, evaluate, cut: bool) -> None:
-        self.evaluate, self.points, self.cuts = evaluate, [], 0
-        if cut:
-            self.cost_until = self._until
-
-    def __call__(self, x):
-        self.points.append(np.array(x, dtype=float))
-        return self.evaluate(x)
-
-    def _until(self, x, threshold):
-        self.points.append(np.array(x, dtype=float))
-        value = self.evaluate.cost_until(x, threshold)
-        self.cuts += value != self.evaluate(x)
-        return value
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
@@ -158,47 +127,18 @@ def test_the_default_command_is_auto_and_reports_agreement():
     assert summary["agreement"].count("/") == 1 and summary["warning"] is None
 
 
-@pytest.mark.parametrize("config, cost", [
-    (HARD, "j1"), (HARD, "j2"), (RunConfig(SquareWave(0.5, 3), Gains()), "j3"),
-    (RunConfig(Step(10.0), Gains()), "j1"),
-])
-def test_a_cut_run_is_above_its_threshold_and_an_uncut_one_equal_to_the_bit(config, cost):
-    evaluate = RunCost(config, cost)
-    rng = np.random.default_rng(7)
-    for _ in range(4):
-        x = config.space().from_unit(rng.random(3))
-        whole = evaluate(x)
-        assert simulate(evaluate.run_config(x), until=(cost, math.inf)).costs.value(cost) \
-            == whole
-        for threshold in (0.2 * whole, 0.9 * whole, whole, 2.0 * whole):
-            value = evaluate.cost_until(x, threshold)
-            if value != whole:  # cut: above the threshold, as the whole run is
-                assert threshold < value <= whole * (1 + 1e-12) and threshold < whole
-
-
-@pytest.mark.parametrize("cost", ["j1", "j3"])
-def test_a_search_with_cut_runs_makes_exactly_the_decisions_of_the_uncut_one(cost,
-                                                                            monkeypatch):
-    """auto's Nelder-Mead compares each trial with one known value; a run cut once its
-    partial cost exceeds that value leads to the same points, in the same order."""
-    from sma_nodes.core import optimise as module
-
-    monkeypatch.setattr(module, "AUTO_CUT", True)
-    evaluate = RunCost(HARD, cost)
-    space = HARD.space()
-    runs = {}
-    for cut in (False, True):
-        traced = Traced(evaluate, cut)
-        result = optimise(traced, space, [], method="auto", seed=2, max_evaluations=900)
-        runs[cut] = (traced, result)
-    (plain, a), (cutting, b) = runs[False], runs[True]
-    assert cutting.cuts > 0  # some runs were cut ...
-    assert [p.tolist() for p in cutting.points] == [p.tolist() for p in plain.points]
-    assert (b.x.tolist(), b.cost, b.evaluations) == (a.x.tolist(), a.cost, a.evaluations)
+@pytest.mark.parametrize("budget", [1, 10, 35])
+def test_auto_on_a_budget_smaller_than_its_sample_returns_its_best_run(budget):
+    """A budget below one Sobol sample (32 runs) still gives a result: the best run made."""
+    evaluate = RunCost(HARD, "j1")
+    result = optimise(evaluate, HARD.space(), [], method="auto", seed=1,
+                      max_evaluations=budget)
+    assert result.evaluations <= budget and math.isfinite(result.cost)
+    assert result.cost == evaluate(result.x)
 
 
 def test_simplex_search_in_the_unit_cube_reaches_a_corner():
-    def f(u, threshold=math.inf):
+    def f(u):
         return float(np.sum((np.asarray(u) - np.array([0.0, 1.0, 0.3])) ** 2))
 
     u, value, converged = simplex_search(f, np.array([0.5, 0.5, 0.5]), 0.1)

@@ -223,13 +223,15 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
 
 def external_run_job(config: RunConfig, namespace: str, spawn: bool = True,
                      bag: str | None = None, csv: str | None = None, executor: str = "events",
-                     timeout: float = 10.0) -> dict:
+                     timeout: float = 10.0, force: bool = False) -> dict:
     """One run of a foreign controller node under ``namespace`` (``sma_nodes.ros.external``):
     the summary of every run, with the controller's name, latency and contract check."""
+    if csv:
+        check_new_file(csv, "--csv", force)  # before any node starts
     result = run_external(config, namespace, bag=bag, executor=executor, timeout=timeout,
                           spawn=spawn)
     if csv:
-        sink = CsvSink(Path(csv))
+        sink = CsvSink(Path(csv), force)
         sink(result.trajectory)
         sink.close()
     summary = {**result.summary(), "backend": "graph", "scheme": config.scheme.name,

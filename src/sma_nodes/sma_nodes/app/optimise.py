@@ -52,7 +52,7 @@ class OptimiseSettings:
     journal: str | None = None
     bag_dir: str = "bags"
     workers: int | None = None
-    cluster: str | None = None  # a Dask cluster (core.cluster) instead of the local pool
+    cluster: str | None = None  # a Dask cluster (engine.cluster) instead of the local pool
     executor: str = "events"
     timeout: float = 10.0
     rig_namespace: str | None = None  # graph: attach to running nodes instead of starting them

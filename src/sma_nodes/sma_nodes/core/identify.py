@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from sma_nodes.core.kernel import NS, njit, plant_step
 from sma_nodes.core.model import Plant
@@ -424,10 +425,6 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
                if not lo < v < hi]
     if outside:
         raise ParameterError("start", ", ".join(outside), "outside the fit's bounds")
-    # deferred: scipy.optimize takes ~0.3 s to import (idle); the CLI builds its identify options
-    # from this module's constants without it
-    from scipy.optimize import least_squares
-
     scale = np.where(np.abs(x0) > 0, np.abs(x0), 1.0)
     rng = np.random.default_rng(seed)
     degrees = problem.size - n

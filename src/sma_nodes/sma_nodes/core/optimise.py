@@ -360,11 +360,6 @@ AGREEMENT = 0.01        # "within 1 % of the best cost"
 AUTO_XTOL = 1e-4        # local search: simplex size (unit cube) ...
 AUTO_FTOL = 1e-6        # ... and spread of its costs (relative) at convergence
 AUTO_POLISH = 600       # at most this many runs polish the best search's point (``polish``)
-# cut runs at the search's threshold (``RunCost.cost_until``)? The decisions are the same
-# either way (tested); off, because it saved no time here: a cut run of these costs stops
-# late (a rejected trial is rarely far above the worst vertex) and a run's stepping is about
-# half its time, so the 4 partial checks cost more than the steps saved (+5 % CPU, 7 configs)
-AUTO_CUT = False
 
 
 def agreement(results: Sequence[StartResult]) -> str:
@@ -385,51 +380,42 @@ def agreement_count(costs: Sequence[float], tolerance: float = AGREEMENT) -> int
     return sum(c <= best + tolerance * abs(best) + 1e-300 for c in finite)
 
 
-class _Cut:
+class _Counted:
     """The objective of one auto search, in the unit cube: counts runs, stops at ``runs``
-    (``_Spent``), keeps the best point, and passes the search's threshold to an ``evaluate``
-    that can stop a run early (``evaluate.cost_until(x, threshold)``: the cost, or a value
-    above ``threshold`` once the run's partial cost exceeds it)."""
+    (``_Spent``) and keeps the best point."""
 
     def __init__(self, evaluate: Callable[[np.ndarray], float], space: SearchSpace,
-                 runs: int, cut: bool = True) -> None:
+                 runs: int) -> None:
         self.evaluate, self.space, self.runs = evaluate, space, runs
-        self.until = getattr(evaluate, "cost_until", None) if cut else None
         self.count = 0
         self.best_u: np.ndarray | None = None
         self.best_cost = math.inf
 
-    def __call__(self, u: np.ndarray, threshold: float = math.inf) -> float:
+    def __call__(self, u: np.ndarray) -> float:
         if self.count >= self.runs:
             raise _Spent
         self.count += 1
-        x = self.space.from_unit(u)
-        if self.until is not None and math.isfinite(threshold):
-            cost = float(self.until(x, threshold))
-        else:
-            cost = float(self.evaluate(x))
+        cost = float(self.evaluate(self.space.from_unit(u)))
         cost = cost if math.isfinite(cost) else math.inf
         if cost < self.best_cost:
             self.best_u, self.best_cost = np.array(u, dtype=float), cost
         return cost
 
 
-def simplex_search(f: Callable[[np.ndarray, float], float], u0: np.ndarray, step: float,
+def simplex_search(f: Callable[[np.ndarray], float], u0: np.ndarray, step: float,
                    xatol: float = AUTO_XTOL, ftol: float = AUTO_FTOL
                    ) -> tuple[np.ndarray, float, bool]:
     """Nelder-Mead (reflection 1, expansion 2, contraction 1/2, shrink 1/2: scipy's steps and
-    order) in the unit cube, points clipped to it. ``f(u, threshold)`` needs the exact cost
-    only below ``threshold``: every trial point is compared with one known value (the worst
-    vertex, or the reflection), and a value above it is rejected whatever it is, so a run cut
-    there makes the very same decisions. Returns (best vertex, its cost, converged); a
-    budget stop (``_Spent``) propagates to the caller, which keeps the best run."""
+    order) in the unit cube, points clipped to it, where scipy's bounded Nelder-Mead works in
+    the gains. Returns (best vertex, its cost, converged); a budget stop (``_Spent``)
+    propagates to the caller, which keeps the best run."""
     n = len(u0)
     sim = [np.clip(np.asarray(u0, dtype=float), 0.0, 1.0)]
     for i in range(n):
         v = sim[0].copy()
         v[i] = v[i] + step if v[i] + step <= 1.0 else v[i] - step
         sim.append(v)
-    fsim = [f(v, math.inf) for v in sim]
+    fsim = [f(v) for v in sim]
     while True:
         order = np.argsort(fsim, kind="stable")
         sim, fsim = [sim[k] for k in order], [fsim[k] for k in order]
@@ -441,28 +427,28 @@ def simplex_search(f: Callable[[np.ndarray, float], float], u0: np.ndarray, step
             return sim[0], fsim[0], True
         xbar = np.mean(sim[:-1], axis=0)
         xr = np.clip(2.0 * xbar - sim[-1], 0.0, 1.0)
-        fxr = f(xr, fsim[-1])
+        fxr = f(xr)
         if fxr < fsim[0]:
             xe = np.clip(3.0 * xbar - 2.0 * sim[-1], 0.0, 1.0)
-            fxe = f(xe, fxr)
+            fxe = f(xe)
             sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
         elif fxr < fsim[-2]:
             sim[-1], fsim[-1] = xr, fxr
         else:
             if fxr < fsim[-1]:
                 xc = np.clip(1.5 * xbar - 0.5 * sim[-1], 0.0, 1.0)
-                fxc = f(xc, fxr)
+                fxc = f(xc)
                 accept = fxc <= fxr
             else:
                 xc = np.clip(0.5 * xbar + 0.5 * sim[-1], 0.0, 1.0)
-                fxc = f(xc, fsim[-1])
+                fxc = f(xc)
                 accept = fxc < fsim[-1]
             if accept:
                 sim[-1], fsim[-1] = xc, fxc
             else:
                 for j in range(1, n + 1):
                     sim[j] = sim[0] + 0.5 * (sim[j] - sim[0])
-                    fsim[j] = f(sim[j], math.inf)
+                    fsim[j] = f(sim[j])
 
 
 def _sobol(size: int, count: int, seed: np.random.SeedSequence) -> np.ndarray:
@@ -482,19 +468,18 @@ class _AutoSearch:
     space: SearchSpace
     sample: int = AUTO_SAMPLE
     step: float = AUTO_STEP
-    cut: bool = False  # runs cut at the threshold (``AUTO_CUT``)
 
     def __call__(self, item: tuple[Any, int]) -> StartResult:
         seed, runs = item  # a SeedSequence, or the given starts (a tuple of vectors)
-        f = _Cut(self.evaluate, self.space, runs, self.cut)
+        f = _Counted(self.evaluate, self.space, runs)
         if isinstance(seed, np.random.SeedSequence):
             units = list(_sobol(self.space.size, self.sample, seed))
         else:
             units = [self.space.to_unit(s) for s in seed]
-        converged = False
+        converged, origin = False, None
         try:
-            for u in units:  # only the best point matters: cut the others at the best so far
-                f(u, f.best_cost)
+            for u in units:
+                f(u)
             origin = f.best_u
             cost, step = f.best_cost, self.step
             while True:
@@ -521,7 +506,7 @@ def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     within ``AGREEMENT`` of the best cost, or the budget is spent; returns a warning when the
     budget ran out first. A round's searches run in parallel over ``pool``; each search's
     runs are fixed before the round, so results do not depend on the pool."""
-    task = _AutoSearch(evaluate, space, cut=AUTO_CUT)
+    task = _AutoSearch(evaluate, space)
     costs: list[float] = []
     best: list[StartResult] = []
     spent, index = 0, 0

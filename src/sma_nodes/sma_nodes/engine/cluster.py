@@ -1,4 +1,4 @@
-"""Runs on a Dask distributed cluster through the pool interface of ``core.parallel.RunPool``
+"""Runs on a Dask distributed cluster through the pool interface of ``engine.parallel.RunPool``
 (``map(function, items)`` lazily in order, ``workers``, ``close``, a context manager), so that
 the optimiser, the robust objective and the study use either engine unchanged.
 

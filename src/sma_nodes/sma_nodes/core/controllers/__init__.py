@@ -145,11 +145,16 @@ def register(spec: ControllerSpec) -> ControllerSpec:
         raise ParameterError(f"{spec.params.__name__}.controller", spec.params.controller,
                              f"must name its controller {spec.name!r}")
     known = REGISTRY.get(spec.name)
-    if known is not None and known.module != spec.module:
-        raise ParameterError("controller", spec.name, f"is registered by {known.module} "
-                             f"already: {spec.module or 'a plug-in'} must choose another name")
+    if known is not None and _origin(known) != _origin(spec):
+        raise ParameterError("controller", spec.name, f"is registered by {_origin(known)} "
+                             f"already: {_origin(spec)} must choose another name")
     REGISTRY[spec.name] = spec
     return spec
+
+
+def _origin(spec: ControllerSpec) -> str:
+    """The module that registered ``spec``: the one it names, else its parameters' module."""
+    return spec.module or spec.params.__module__
 
 
 def _load_built_in() -> None:
