@@ -22,6 +22,7 @@ from processes import Command, wait_for
 
 from sma_nodes.bags.reader import read_bag
 from sma_nodes.core import RunConfig, SquareWave, simulate
+from sma_nodes.errors import BagError
 
 KILLS = int(os.environ.get("SMA_FAULT_KILLS", "1"))
 SEED = int(os.environ.get("SMA_FAULT_SEED", "12"))
@@ -129,8 +130,12 @@ def kill_during_a_run(work, victim: str, delay: float) -> str:
             shutil.rmtree(folder)
 
 
-def mcap_bytes(bag: Path) -> int:
-    return sum(f.stat().st_size for f in bag.glob("*.mcap"))
+def recorded_steps(bag: Path) -> int:
+    """Reference samples in the complete chunks of a bag still being written (0 before any)."""
+    try:
+        return read_bag(bag, allow_truncated=True).topic("reference").count()
+    except BagError:  # no file, no chunk or no reference message yet
+        return 0
 
 
 @pytest.mark.timeout(600)
@@ -140,7 +145,7 @@ def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
     equal to the in-process run of that many cycles (to 1e-12); the last sample whose pair is
     missing is dropped, never an error."""
     rng = random.Random(f"{SEED}-stopped")
-    steps_per_cycle = 2200  # 4 s at the thesis's 1.8 ms step; ~70 kB of bag a cycle
+    steps_per_cycle = 2200  # 4 s at the thesis's 1.8 ms step
     for k, sig in enumerate((signal.SIGTERM, signal.SIGINT, signal.SIGTERM)):
         work = tmp_path / f"run{k}"
         work.mkdir()
@@ -148,9 +153,10 @@ def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
         command = Command(work, "rig", "--frequency", "0.25", "--cycles", "8", "--timeout", "30",
                           "--bag", str(bag))
         try:
-            size = rng.uniform(1.2, 4.5) * 70_000  # in cycles 2-5
-            wait_for(lambda c=command, b=bag, s=size: c.process.poll() is not None
-                     or mcap_bytes(b) > s, timeout=240, what="the bag to grow")
+            # in cycles 2-5, counted in the bag itself (its size per cycle depends on chunking)
+            steps = rng.uniform(1.2, 4.5) * steps_per_cycle
+            wait_for(lambda c=command, b=bag, n=steps: c.process.poll() is not None
+                     or recorded_steps(b) > n, timeout=240, what="the bag to grow", poll=0.1)
             assert command.process.poll() is None, command.stderr()
             command.signal(sig)
             assert command.wait(60) == 128 + sig, command.stderr()
