@@ -82,10 +82,12 @@ simulate(RunConfig(Step(0.5), Gains(4.5, 0.09, 0.001), Scheme("v-rkfd")))
 for name in controllers.names():
     Controller(controllers.default_params(name)).step(3.0, plant.contraction, 5_000_000)
     simulate(RunConfig(Step(0.5), controllers.default_params(name)))
-modules = [kernel] + [sys.modules[controllers.get(n).module] for n in controllers.names()]
+functions = dict(vars(kernel))  # the kernel's own, and each controller's step, compiled
+for n in controllers.names():
+    step = controllers.get(n).step
+    functions[step.__name__] = kernel.compiled(step)
 stats = {name: (sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()))
-         for module in modules for name, f in vars(module).items()
-         if isinstance(f, CPUDispatcher)}
+         for name, f in functions.items() if isinstance(f, CPUDispatcher)}
 print(json.dumps(stats))
 """
 

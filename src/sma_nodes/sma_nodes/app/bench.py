@@ -82,6 +82,18 @@ def _python(code: str, *args: str, **env: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _startup_figures(repeat: int = 5) -> dict:
+    """Wall time (best of ``repeat``) of ``sma-rig --help``, of an argument error and of a bare
+    interpreter, each a fresh process, side by side."""
+    def command(*argv: str):
+        return lambda: subprocess.run([sys.executable, *argv], capture_output=True, timeout=60)
+
+    return {"help_s": best_time(command("-m", "sma_nodes", "sma-rig", "--help"), repeat),
+            "argument_error_s": best_time(
+                command("-m", "sma_nodes", "sma-rig", "simulate", "--kp", "x"), repeat),
+            "bare_python_s": best_time(command("-c", "pass"), repeat)}
+
+
 def best_time(function, repeat: int) -> float:
     best = float("inf")
     for _ in range(repeat):
@@ -125,6 +137,10 @@ def run_bench(quick: bool = False, log=print) -> dict:
         warm = _python(_FIRST_CALL, NUMBA_CACHE_DIR=cache)
     figures.update(first_call_s=cold["first_call_s"], first_call_cached_s=warm["first_call_s"])
     log(f"first call: {cold['first_call_s']:.2f} s compiling, {warm['first_call_s']:.2f} s cached")
+    figures.update(_startup_figures())
+    log(f"start-up: sma-rig --help {figures['help_s']:.2f} s, argument error "
+        f"{figures['argument_error_s']:.2f} s (a bare interpreter: "
+        f"{figures['bare_python_s']:.2f} s)")
 
     cost = RunCost(SCALAR, "j2")
     grid = [Gains(1.0 + 0.05 * k, 0.5, 0.1 * (k % 7)) for k in range(240)]

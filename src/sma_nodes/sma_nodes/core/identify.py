@@ -20,7 +20,7 @@ fit is kept. Standard errors come from the Jacobian at the optimum: the covarian
 parameters), so they hold whatever the absolute scale of the stated noise; a Jacobian without
 full rank names the parameters the data do not determine.
 
-The open-loop run is compiled with the kernel's ``njit`` and calls the kernel's own
+The open-loop run is compiled like the kernel (``kernel.jit``) and calls the kernel's own
 ``plant_step``: a fitted wire is exactly the model every other command runs.
 """
 
@@ -32,9 +32,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from sma_nodes.core.kernel import NS, njit, plant_step
+from sma_nodes.core import kernel
+from sma_nodes.core.kernel import NS
 from sma_nodes.core.model import Plant
 from sma_nodes.core.optimise import check_budget, check_seed
 from sma_nodes.core.params import FodSurface, Wire
@@ -75,7 +75,7 @@ class DataError(SmaError):
 
 # ---------------------------------------------------------------- the open-loop run
 
-@njit(cache=True)
+@kernel.jit(cache=True)
 def run_open_loop(t_ns, current, substeps, w, p, plant, stairs, meta, y_out, temp_out):
     """Open loop over samples 0..m-1: ``current[j]`` held from ``t_ns[j]`` to ``t_ns[j+1]`` in
     ``substeps[j]`` equal forward-difference steps of the kernel's ``plant_step``. Writes
@@ -92,7 +92,7 @@ def run_open_loop(t_ns, current, substeps, w, p, plant, stairs, meta, y_out, tem
             dt = dt / n
         y = plant[1]
         for _ in range(n):
-            y = plant_step(current[j], dt, False, w, p, plant, stairs, meta)
+            y = kernel.plant_step(current[j], dt, False, w, p, plant, stairs, meta)
         y_out[j + 1] = y
         temp_out[j + 1] = plant[0]
     return m
@@ -430,6 +430,8 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
     degrees = problem.size - n
     best = None
     tried = 0
+    from scipy.optimize import least_squares  # deferred: 0.7 s, for an identification only
+
     for k in range(starts):
         if k == 0:
             start = x0

@@ -20,34 +20,66 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 
-try:  # the compiler is optional: the package works, slowly, without it
-    if os.environ.get("SMA_NODES_NO_NUMBA"):
-        raise ImportError("numba disabled by SMA_NODES_NO_NUMBA")
-    from numba import njit, types
+# The compiler is loaded on the first use of a kernel function (``_load``), not at import: a
+# command or node that runs no model (``sma-rig --help``, an argument error, a bag listing)
+# never pays numba's import (~0.6 s here). Until then the functions below are only marked.
+_MARKED: dict[str, dict] = {}  # kernel function name -> its njit options
+_LOAD_LOCK = threading.Lock()
+_loaded = False
 
-    HAVE_NUMBA = os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
-    _F = types.float64
-    _VECTOR = types.float64[::1]
-    # a controller's step: (parameters, state, reference, contraction, t_ns, limits) -> current
-    CONTROLLER_SIGNATURE = _F(_VECTOR, _VECTOR, _F, _F, _F, _VECTOR)
 
-    def _readonly(dtype):
-        return types.Array(dtype, 1, "C", readonly=True)
+def _jit(**options):
+    """Marks a kernel function, to be compiled with ``options`` when the kernel is loaded."""
+    def mark(function):
+        _MARKED[function.__name__] = options
+        return function
+    return mark
 
-    RUN_SIGNATURE = types.int64(
-        types.FunctionType(CONTROLLER_SIGNATURE), _VECTOR, _VECTOR, _VECTOR,
-        _readonly(types.int64), _readonly(_F), _readonly(types.int8), _VECTOR, _VECTOR, _VECTOR,
-        types.float64[:, ::1], types.int64[::1], _VECTOR, _VECTOR, _VECTOR)
-except ImportError:  # pragma: no cover - exercised by a subprocess test
-    HAVE_NUMBA = False
-    CONTROLLER_SIGNATURE = RUN_SIGNATURE = None
 
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
-        """Stand-in decorator: leave the function interpreted (also for ``njit(signature)``)."""
-        if len(args) == 1 and callable(args[0]) and not kwargs:
-            return args[0]
-        return lambda function: function
+def _load() -> None:
+    """Import numba (if installed and not disabled by ``SMA_NODES_NO_NUMBA``) and put every
+    marked function in this module's namespace, compiled (lazily, by numba, on its first call)
+    or interpreted; sets ``HAVE_NUMBA`` and the controller and run-loop signatures. Runs once;
+    the module's ``__getattr__`` calls it on the first access to any of those names."""
+    global _loaded, _njit, _types, HAVE_NUMBA, CONTROLLER_SIGNATURE, RUN_SIGNATURE
+    with _LOAD_LOCK:
+        if _loaded:
+            return
+        try:  # the compiler is optional: the package works, slowly, without it
+            if os.environ.get("SMA_NODES_NO_NUMBA"):
+                raise ImportError("numba disabled by SMA_NODES_NO_NUMBA")
+            from numba import njit, types
+
+            have = os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
+            f64 = types.float64
+            vector = types.float64[::1]
+            # a controller's step: (parameters, state, reference, contraction, t_ns, limits)
+            # -> current
+            controller = f64(vector, vector, f64, f64, f64, vector)
+
+            def readonly(dtype):
+                return types.Array(dtype, 1, "C", readonly=True)
+
+            run = types.int64(
+                types.FunctionType(controller), vector, vector, vector,
+                readonly(types.int64), readonly(f64), readonly(types.int8), vector, vector,
+                vector, types.float64[:, ::1], types.int64[::1], vector, vector, vector)
+        except ImportError:
+            have, controller, run, types = False, None, None, None
+
+            def njit(*args, **kwargs):
+                """Stand-in decorator: leave the function interpreted."""
+                if len(args) == 1 and callable(args[0]) and not kwargs:
+                    return args[0]
+                return lambda function: function
+        _njit, _types = njit, types
+        HAVE_NUMBA, CONTROLLER_SIGNATURE, RUN_SIGNATURE = have, controller, run
+        for name, options in _MARKED.items():
+            globals()[name] = njit(**options)(_SOURCES[name])
+        _loaded = True
+
 
 # Indices into FodSurface.packed()
 (FOD_X2, FOD_X3, FOD_X4, FOD_X5, FOD_UMIN, FOD_UMAX, FOD_YBASE, FOD_YSAT, FOD_C1,
@@ -63,13 +95,13 @@ LN100 = math.log(100.0)
 NS = 1e-9  # seconds per nanosecond
 
 
-@njit(cache=True, inline="always")
+@_jit(cache=True, inline="always")
 def fod_from_exp(e_alpha, e_beta, p):
     """F of eq. 5.4 from e_alpha = exp(-x2 (alpha + x3)) and e_beta = exp(-x4 (beta + x5))."""
     return p[FOD_C1] * (p[FOD_EMIN] - e_beta) / ((1.0 + e_alpha) * (1.0 + e_beta)) + p[FOD_YBASE]
 
 
-@njit(cache=True, inline="always")
+@_jit(cache=True, inline="always")
 def _set_corner(stairs, k, alpha, beta, e_alpha, e_beta, value, total):
     stairs[k, ALPHA] = alpha
     stairs[k, BETA] = beta
@@ -79,7 +111,7 @@ def _set_corner(stairs, k, alpha, beta, e_alpha, e_beta, value, total):
     stairs[k, CUM] = total
 
 
-@njit(cache=True, inline="always")
+@_jit(cache=True, inline="always")
 def _saturate(p, stairs, meta, top):
     """Two-corner staircase [(u_max, u_min), (u_max or u_min, same)]; return the output."""
     e_max = math.exp(-p[FOD_X2] * (p[FOD_UMAX] + p[FOD_X3]))
@@ -97,13 +129,13 @@ def _saturate(p, stairs, meta, top):
     return stairs[1, CUM] + p[FOD_YBASE]
 
 
-@njit(cache=True)
+@_jit(cache=True)
 def preisach_reset(p, stairs, meta):
     """Negative saturation (full martensite): staircase [(u_max, u_min), (u_min, u_min)]."""
     return _saturate(p, stairs, meta, False)
 
 
-@njit(cache=True, inline="always")
+@_jit(cache=True, inline="always")
 def preisach_update(u, p, stairs, meta):
     """Feed input ``u`` (°C above ambient) to the reduced memory sequence; return y (mm).
 
@@ -151,7 +183,7 @@ def preisach_update(u, p, stairs, meta):
     return s2 + p[FOD_YBASE]
 
 
-@njit(cache=True, inline="always")
+@_jit(cache=True, inline="always")
 def heat_rate(temperature, current, resistance, heating, w):
     """dT/dt of eq. 5.2 with the heat capacity windows of eq. 5.7 (heating, i > 0) and
     eq. 5.8 (cooling, M_f <= T <= M_s; B.1's test M_s <= T <= M_f is never true)."""
@@ -170,7 +202,7 @@ def heat_rate(temperature, current, resistance, heating, w):
             / (w[W_RHOV] * cp))
 
 
-@njit(cache=True, inline="always")
+@_jit(cache=True, inline="always")
 def plant_step(current, dt, rk4, w, p, plant, stairs, meta):
     """Advance the wire by ``dt`` seconds with ``current`` (A) held; return the new y (mm).
 
@@ -224,7 +256,8 @@ def _run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant,
     return m
 
 
-_BOUND: dict = {}
+_BOUND: dict = {}  # step function -> its first-class function object
+_STEPS: dict = {}  # step function -> its dispatcher, compiled for CONTROLLER_SIGNATURE
 
 
 def first_class(step):
@@ -232,15 +265,16 @@ def first_class(step):
     address is looked up once (numba's Wrapper Address Protocol) - passing the dispatcher itself
     costs a signature lookup on every call, ~0.1 ms, as long as a short run; interpreted, the
     function itself."""
+    _load()
     if not HAVE_NUMBA or CONTROLLER_SIGNATURE is None:
         return step
     bound = _BOUND.get(step)
     if bound is None:
-        compiled(step)
+        dispatcher = compiled(step)
         from numba.experimental.function_type import _get_wrapper_address  # with numba only
 
-        class Bound(types.WrapperAddressProtocol):
-            address = _get_wrapper_address(step, CONTROLLER_SIGNATURE)
+        class Bound(_types.WrapperAddressProtocol):
+            address = _get_wrapper_address(dispatcher, CONTROLLER_SIGNATURE)
 
             def __wrapper_address__(self) -> int:
                 return self.address
@@ -253,30 +287,66 @@ def first_class(step):
 
 
 def controller(function):
-    """A controller's step function, compiled on its first use (a call, or ``first_class``)
-    with ``CONTROLLER_SIGNATURE`` and cached, so that ``run_steps`` can take it as a
-    first-class function; interpreted without numba. Compiling on first use, not at import,
-    means a command or node compiles only the controllers it runs (each takes seconds
-    without numba's cache)."""
-    if CONTROLLER_SIGNATURE is None:
-        return function
-    return njit(cache=True)(function)
+    """Marks a controller's step function (``CONTROLLER_SIGNATURE``): the function itself,
+    compiled by ``compiled`` (or ``first_class``) on its first use and cached, so that
+    ``run_steps`` can take it as a first-class function; interpreted without numba. Compiling
+    on first use, not at import, means a command or node compiles only the controllers it runs
+    (each takes seconds without numba's cache), and one that runs none loads no numba."""
+    return function
 
 
 def compiled(step):
     """``step`` compiled for ``CONTROLLER_SIGNATURE`` (or loaded from numba's cache): the one
     signature that both a call from Python (a node's step) and ``run_steps`` use, so that one
-    cache entry serves both and neither compiles another."""
-    if CONTROLLER_SIGNATURE is not None and hasattr(step, "compile") and not step.signatures:
-        step.compile(CONTROLLER_SIGNATURE)
-    return step
+    cache entry serves both and neither compiles another. Interpreted: ``step`` itself."""
+    _load()
+    if CONTROLLER_SIGNATURE is None:
+        return step
+    dispatcher = _STEPS.get(step)
+    if dispatcher is None:
+        dispatcher = step if hasattr(step, "compile") else _njit(cache=True)(step)
+        if hasattr(dispatcher, "compile") and not dispatcher.signatures:
+            dispatcher.compile(CONTROLLER_SIGNATURE)
+        _STEPS[step] = dispatcher
+    return dispatcher
+
+
+class Deferred:
+    """A function of another core module compiled like the kernel's (``jit``), on its first
+    call from Python, so that importing its module loads no numba. Inside, it reaches the
+    kernel's functions as ``kernel.plant_step`` (resolved when it compiles); compiled code
+    cannot call it (it is not a numba function)."""
+
+    def __init__(self, function, options: dict) -> None:
+        self.function, self.options, self._compiled = function, options, None
+        self.__doc__, self.__name__ = function.__doc__, function.__name__
+
+    def __call__(self, *args):
+        if self._compiled is None:
+            _load()
+            self._compiled = _njit(**self.options)(self.function)
+        return self._compiled(*args)
+
+
+def jit(**options):
+    """Decorator: ``function`` compiled with numba's ``njit(**options)`` on its first call."""
+    return lambda function: Deferred(function, options)
+
+
+_SOURCES = {name: globals().pop(name) for name in _MARKED}  # reached through __getattr__
+_LAZY = {"HAVE_NUMBA", "CONTROLLER_SIGNATURE", "RUN_SIGNATURE", *_MARKED}
 
 
 def __getattr__(name: str):
-    """``run_steps``: ``_run_steps`` compiled with ``RUN_SIGNATURE`` (cached) on first use."""
+    """The kernel's functions and ``HAVE_NUMBA`` load the compiler (``_load``) on first access;
+    ``run_steps`` is ``_run_steps`` compiled with ``RUN_SIGNATURE`` (cached) on first use."""
+    if name in _LAZY:
+        _load()
+        return globals()[name]
     if name == "run_steps":
+        _load()
         function = (_run_steps if RUN_SIGNATURE is None
-                    else njit(RUN_SIGNATURE, cache=True)(_run_steps))
+                    else _njit(RUN_SIGNATURE, cache=True)(_run_steps))
         globals()["run_steps"] = function
         return function
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

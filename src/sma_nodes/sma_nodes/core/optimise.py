@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from scipy import optimize
 
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError
@@ -152,6 +151,8 @@ def nelder_mead(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
 
     start = np.asarray(start, dtype=float)
     bounds = list(zip(space.low, space.high))
+    from scipy import optimize  # deferred, as the methods' libraries below (0.7 s)
+
     result = optimize.minimize(objective, start, method="Nelder-Mead", bounds=bounds,
                                options={"xatol": tolerance, "fatol": tolerance,
                                         "maxfev": max_evaluations, "maxiter": max_evaluations})
@@ -279,8 +280,9 @@ def _differential_evolution(budget: _Budget, starts: list[np.ndarray],
     starts replace the first members of its Latin-hypercube population."""
     n = budget.space.size
     members = DE_POPULATION * n
-    from scipy.stats import qmc  # deferred, as cma and optuna below: each method loads only
-    # its own library (scipy.stats, cma and optuna take 0.5-3 s each to import)
+    from scipy import optimize  # deferred, as cma and optuna below: each method loads only
+    from scipy.stats import qmc  # its own library (scipy.optimize, scipy.stats, cma and optuna
+    # take 0.5-3 s each to import)
 
     init = qmc.LatinHypercube(d=n, seed=np.random.default_rng(seed)).random(members)
     for k, start in enumerate(starts[:members]):
