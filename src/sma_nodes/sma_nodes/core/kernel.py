@@ -95,13 +95,18 @@ LN100 = math.log(100.0)
 NS = 1e-9  # seconds per nanosecond
 
 
-@_jit(cache=True, inline="always")
+# Only the two functions the run loop calls at every step are inlined by numba (inline=
+# "always"): inlining their helpers as well made the first compile of the run loop twice as
+# long (4.5 s against 2.2 s) for the same speed, LLVM inlining them anyway (benchmarks/).
+
+
+@_jit(cache=True)
 def fod_from_exp(e_alpha, e_beta, p):
     """F of eq. 5.4 from e_alpha = exp(-x2 (alpha + x3)) and e_beta = exp(-x4 (beta + x5))."""
     return p[FOD_C1] * (p[FOD_EMIN] - e_beta) / ((1.0 + e_alpha) * (1.0 + e_beta)) + p[FOD_YBASE]
 
 
-@_jit(cache=True, inline="always")
+@_jit(cache=True)
 def _set_corner(stairs, k, alpha, beta, e_alpha, e_beta, value, total):
     stairs[k, ALPHA] = alpha
     stairs[k, BETA] = beta
@@ -111,7 +116,7 @@ def _set_corner(stairs, k, alpha, beta, e_alpha, e_beta, value, total):
     stairs[k, CUM] = total
 
 
-@_jit(cache=True, inline="always")
+@_jit(cache=True)
 def _saturate(p, stairs, meta, top):
     """Two-corner staircase [(u_max, u_min), (u_max or u_min, same)]; return the output."""
     e_max = math.exp(-p[FOD_X2] * (p[FOD_UMAX] + p[FOD_X3]))
@@ -183,7 +188,7 @@ def preisach_update(u, p, stairs, meta):
     return s2 + p[FOD_YBASE]
 
 
-@_jit(cache=True, inline="always")
+@_jit(cache=True)
 def heat_rate(temperature, current, resistance, heating, w):
     """dT/dt of eq. 5.2 with the heat capacity windows of eq. 5.7 (heating, i > 0) and
     eq. 5.8 (cooling, M_f <= T <= M_s; B.1's test M_s <= T <= M_f is never true)."""
