@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 from commands import one_line_error, sma_rig
+from same import assert_same_metrics
 
 from sma_nodes import topics
 from sma_nodes.bags.evaluate import evaluate_bag
@@ -37,6 +38,8 @@ def test_evaluate_equals_the_in_process_cost(tmp_path):
     for key, value in result.costs.as_dict().items():
         assert getattr(evaluation.costs, key) == pytest.approx(value, rel=1e-12)
     assert evaluation.samples == result.steps + 1
+    # the step-response metrics of the bag are those of the run (streamed in chunks)
+    assert_same_metrics(evaluation.response, simulate(CONFIG, response=True).response)
 
 
 def test_sample_bag_evaluates_to_its_recomputed_run():

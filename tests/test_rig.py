@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from commands import sma_rig
 from ros_harness import spin_until
+from same import assert_same_metrics
 
 from sma_nodes.core import Gains, RunConfig, SquareWave, Step, Wire, simulate
 from sma_nodes.errors import PeerTimeout, SmaError
@@ -21,7 +22,8 @@ CONFIG = RunConfig(SquareWave(0.25, 1), Gains(1.1477, 0.4265, 1.346))
 
 
 def assert_same_run(graph, config):
-    local = simulate(config, keep_trajectory=True)
+    local = simulate(config, keep_trajectory=True, response=True)
+    assert_same_metrics(graph.response, local.response)  # the step-response metrics too
     for name in ("t_ns", "reference", "contraction", "temperature", "current"):
         np.testing.assert_allclose(getattr(graph.trajectory, name),
                                    getattr(local.trajectory, name), rtol=0, atol=1e-12)

@@ -114,7 +114,7 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
                 sinks.append(writer.write_chunk)
             try:
                 result = simulate(config, sink=(lambda part: [s(part) for s in sinks])
-                                  if sinks else None)
+                                  if sinks else None, response=True)
             finally:
                 if writer:
                     writer.close()
@@ -142,7 +142,8 @@ def evaluate_job(bag: str, **options) -> dict:
             "wall_time_s": wall, "bag": str(bag), "reference": evaluation.reference,
             "controller": recorded.get("controller")
             or ({"name": "pid", **recorded["gains"]} if recorded.get("gains") else None),
-            "run_record": evaluation.config, "inferred": evaluation.inferred}
+            "run_record": evaluation.config, "inferred": evaluation.inferred,
+            "response": evaluation.response}
 
 
 def thesis_row(cost: str, config: RunConfig) -> tuple | None:

@@ -12,6 +12,7 @@ from sma_nodes import topics
 from sma_nodes.bags.metadata import RECOVERED_METADATA
 from sma_nodes.bags.reader import Bag, read_bag
 from sma_nodes.core import Costs, SquareWave, Step, compute_costs, reference_from_dict
+from sma_nodes.core.response import step_response
 from sma_nodes.errors import BagError, SmaError
 
 
@@ -25,6 +26,7 @@ class Evaluation:
     config: dict | None
     reference: dict
     inferred: dict
+    response: dict | None = None  # step-response metrics (core.response) of the scored samples
 
 
 def _switch_samples(r: np.ndarray) -> tuple[np.ndarray, float]:
@@ -246,4 +248,4 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
                                  "piecewise linearly onto the switch times")
         inferred["switch_time_tolerance_ns"] = float(tolerance)
     return Evaluation(costs, len(t_ns), float(t_ns[-1]) * 1e-9, record, reference.describe(),
-                      inferred)
+                      inferred, step_response(t_ns, r, y))

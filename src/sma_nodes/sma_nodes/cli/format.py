@@ -26,7 +26,29 @@ def format_costs(summary: dict) -> str:
         else:
             normalized = summary[name + "_normalized"]
             lines.append(f"  {name.upper()} = {value:.6g}   e_n = {normalized:.6g}")
+    if summary.get("response"):
+        lines.append(format_response(summary["response"]))
     return "\n".join(lines)
+
+
+def format_response(response: dict) -> str:
+    """The step-response metrics as two lines: mean and worst over the responses."""
+    def figures(values: dict) -> str:
+        def show(name: str, spec: str, unit: str) -> str:
+            value = values[name]
+            return "never" if value is None else f"{value:{spec}}{unit}"
+
+        return (f"rise {show('rise_s', '.3f', ' s')}, settling {show('settling_s', '.3f', ' s')}"
+                f", overshoot {show('overshoot_pct', '.1f', ' %')}, steady-state error "
+                f"{show('steady_state_error', '.4f', ' mm')}, IAE {show('iae', '.4g', '')}, "
+                f"ITAE {show('itae', '.4g', '')}")
+
+    count = response["responses"]
+    if not count:
+        return "  step response: none (the reference never steps to a target)"
+    unsettled = f", {response['unsettled']} unsettled" if response["unsettled"] else ""
+    return (f"  step response, mean of {count}{unsettled}: {figures(response['mean'])}\n"
+            f"  step response, worst: {figures(response['worst'])}")
 
 
 def format_realtime(summary: dict) -> str:

@@ -23,6 +23,7 @@ from sma_nodes.core.reference import (
     reference_from_values,
     reference_specs,
 )
+from sma_nodes.core.response import ResponseAccumulator
 from sma_nodes.core.schedule import CHUNK_STEPS, Scheme
 from sma_nodes.core.schema import Spec, build, dump, specs
 from sma_nodes.core.space import SearchSpace
@@ -181,10 +182,12 @@ class RunResult:
     sim_time_s: float
     wall_time_s: float
     trajectory: Trajectory | None = None
+    response: dict | None = None  # step-response metrics (core.response), when asked for
 
     def summary(self) -> dict:
         return {**self.costs.as_dict(), "steps": self.steps, "sim_time_s": self.sim_time_s,
-                "wall_time_s": self.wall_time_s}
+                "wall_time_s": self.wall_time_s,
+                **({"response": self.response} if self.response is not None else {})}
 
 
 ChunkSink = Callable[[Trajectory], None]
@@ -215,18 +218,23 @@ def grid_chunks(scheme: Scheme, reference: Reference, chunk_steps: int) -> Itera
 
 
 def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink | None = None,
-             chunk_steps: int = CHUNK_STEPS) -> RunResult:
-    """Run the closed loop over the whole reference; stream samples to ``sink`` in time order."""
+             chunk_steps: int = CHUNK_STEPS, response: bool = False) -> RunResult:
+    """Run the closed loop over the whole reference; stream samples to ``sink`` in time order;
+    with ``response``, the step-response metrics too (off for the optimiser's runs: they cost
+    about a tenth of a run)."""
     start = time.perf_counter()
     plant = Plant(config.wire, config.surface)
     controller = Controller(config.controller, config.limits, config.wire, config.surface)
     step = kernel.first_class(controller.spec.step)
     costs = CostAccumulator(config.reference)
+    responses = ResponseAccumulator() if response else None
     kept: list[Trajectory] = []
     steps = 0
 
     def emit(part: Trajectory) -> None:
         costs.feed(part.t_ns, part.reference, part.contraction)
+        if responses is not None:
+            responses.feed(part.t_ns, part.reference, part.contraction)
         if keep_trajectory:
             kept.append(part)
         if sink is not None:
@@ -261,7 +269,8 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
     emit(pending)
     return RunResult(costs=costs.result(), steps=steps, sim_time_s=last_t * 1e-9,
                      wall_time_s=time.perf_counter() - start,
-                     trajectory=Trajectory.concatenate(kept) if keep_trajectory else None)
+                     trajectory=Trajectory.concatenate(kept) if keep_trajectory else None,
+                     response=responses.result() if responses is not None else None)
 
 
 def run_cost(config: RunConfig, cost: str, normalized: bool = False) -> float:

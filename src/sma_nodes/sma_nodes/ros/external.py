@@ -339,7 +339,7 @@ class ExternalClient(RigClient):
         self.violations = []
         result = super().run(parameters, bag)
         return ExternalRunResult(result.costs, result.steps, result.sim_time_s,
-                                 result.wall_time_s, result.trajectory,
+                                 result.wall_time_s, result.trajectory, result.response,
                                  controller=dict(self.report))
 
     def describe(self, _parameters) -> dict:

@@ -30,6 +30,7 @@ from std_srvs.srv import Trigger
 from sma_nodes import lifetime, topics
 from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import ControllerParams, CostAccumulator, RunConfig, RunResult, Trajectory
+from sma_nodes.core.response import step_response
 from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import BagError, ParameterError, PeerTimeout, SmaError
 from sma_nodes.files import check_new_folder, remove_if_empty
@@ -552,7 +553,8 @@ class RigClient:
         accumulator.feed(trajectory.t_ns, trajectory.reference, trajectory.contraction)
         steps = len(trajectory) - 1
         return RunResult(accumulator.result(), steps, float(trajectory.t_ns[-1]) * 1e-9, wall,
-                         trajectory)
+                         trajectory, step_response(trajectory.t_ns, trajectory.reference,
+                                                   trajectory.contraction))
 
     def wait_for_end(self) -> None:
         """Spin until the plant reports the run done and the recorder has written it all."""

@@ -1,0 +1,151 @@
+"""Step-response metrics of a run: rise time, settling time, overshoot, steady-state error, IAE,
+ISE and ITAE of every step of the reference to a new target (each cycle's rise of a square wave;
+a step's one rise), and their mean and worst over the run.
+
+The definitions are python-control's ``step_info`` (rise 10-90 %, settling within 2 %, overshoot
+in percent of the step) applied to each step as its own response: time from the step's first
+sample ``t0``, output ``x = y - y0`` from the contraction at that sample, final value the step
+``A = r - y0`` (``step_info(x, t - t0, yfinal=A)``). Rise and settling are sample times (no
+interpolation), as there. The steady-state error is ``r - y`` at the step's last sample, before
+the reference changes again; the integrals (trapezoid on the samples) run over the same samples,
+ITAE weighting by ``t - t0``. Steps down to 0 are not responses (the wire cools by itself: the
+controllers give no current at a zero reference), so a square wave has one response a cycle.
+
+Fed in chunks, like ``costs.CostAccumulator``: a run is never kept whole for its metrics; a
+response's state is a few numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+RISE_LIMITS = (0.1, 0.9)
+SETTLING_BAND = 0.02
+METRICS = ("rise_s", "settling_s", "overshoot_pct", "steady_state_error", "iae", "ise", "itae")
+
+
+@dataclass
+class _Step:
+    """The running state of one step's response."""
+
+    t0: int
+    y0: float
+    target: float
+    lower_t: int | None = None   # first sample at 10 % of the step
+    upper_t: int | None = None   # first sample at 90 %
+    settled_t: int | None = None  # the sample after the last one outside the band
+    settle_next: bool = False    # the last sample fed was outside the band
+    peak: float = -math.inf      # the largest sgn * x
+    last: tuple[int, float] | None = None  # (t, e) of the last sample fed
+    iae: float = 0.0
+    ise: float = 0.0
+    itae: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.settled_t = self.t0  # python-control: settled at the start if never outside
+
+    def feed(self, t: np.ndarray, r: np.ndarray, y: np.ndarray) -> None:
+        size = self.target - self.y0
+        sign = 1.0 if size >= 0 else -1.0
+        x = sign * (y - self.y0)
+        if self.settle_next:
+            self.settled_t, self.settle_next = int(t[0]), False
+        if self.lower_t is None:
+            hit = np.flatnonzero(x >= RISE_LIMITS[0] * abs(size))
+            self.lower_t = int(t[hit[0]]) if len(hit) else None
+        if self.upper_t is None:
+            hit = np.flatnonzero(x >= RISE_LIMITS[1] * abs(size))
+            self.upper_t = int(t[hit[0]]) if len(hit) else None
+        outside = np.flatnonzero(np.abs(y - r) >= SETTLING_BAND * abs(size))
+        if len(outside):
+            k = int(outside[-1]) + 1
+            if k < len(t):
+                self.settled_t = int(t[k])
+            else:
+                self.settled_t, self.settle_next = None, True
+        self.peak = max(self.peak, float(x.max()))
+        e = r - y
+        ts = np.concatenate(([self.last[0]], t)) if self.last else t
+        es = np.concatenate(([self.last[1]], e)) if self.last else e
+        dt = np.diff(ts) * 1e-9
+        rel = (ts - self.t0) * 1e-9
+        a = np.abs(es)
+        self.iae += 0.5 * float(np.sum((a[1:] + a[:-1]) * dt))
+        self.ise += 0.5 * float(np.sum((es[1:] ** 2 + es[:-1] ** 2) * dt))
+        self.itae += 0.5 * float(np.sum((rel[1:] * a[1:] + rel[:-1] * a[:-1]) * dt))
+        self.last = (int(t[-1]), float(e[-1]))
+
+    def result(self) -> dict:
+        size = abs(self.target - self.y0)
+        rise = (None if self.lower_t is None or self.upper_t is None
+                else (self.upper_t - self.lower_t) * 1e-9)
+        settling = None if self.settled_t is None else (self.settled_t - self.t0) * 1e-9
+        overshoot = max(0.0, 100.0 * (self.peak - size) / size) if size > 0 else 0.0
+        return {"t0_s": self.t0 * 1e-9, "rise_s": rise, "settling_s": settling,
+                "overshoot_pct": overshoot, "steady_state_error": self.last[1],
+                "iae": self.iae, "ise": self.ise, "itae": self.itae}
+
+
+class ResponseAccumulator:
+    """The step responses of samples fed in time order, in any number of chunks."""
+
+    def __init__(self) -> None:
+        self.steps: list[dict] = []
+        self._current: _Step | None = None
+        self._level: float | None = None  # the reference of the last sample fed
+
+    def feed(self, t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> None:
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        r = np.asarray(r, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if not len(t_ns):
+            return
+        previous = np.concatenate(([self._level if self._level is not None else 0.0], r[:-1]))
+        starts = np.flatnonzero(r != previous)  # samples where the reference changes
+        changes = set(starts.tolist())
+        bounds = [0, *starts.tolist(), len(t_ns)]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if a == b:
+                continue
+            if a in changes:
+                self._close()
+                if r[a] != 0.0:
+                    self._current = _Step(int(t_ns[a]), float(y[a]), float(r[a]))
+            if self._current is not None:
+                self._current.feed(t_ns[a:b], r[a:b], y[a:b])
+        self._level = float(r[-1])
+
+    def _close(self) -> None:
+        if self._current is not None:
+            self.steps.append(self._current.result())
+            self._current = None
+
+    def result(self) -> dict:
+        """Every response so far (the last one as fed up to now), with their mean and worst:
+        the largest value of each metric (of the steady-state error: the largest in size);
+        a rise or settling that never happened counts as the worst (None) and is left out of
+        the mean (``unsettled`` counts them)."""
+        steps = [*self.steps, *([self._current.result()] if self._current else [])]
+        out: dict = {"responses": len(steps), "unsettled": sum(
+            s["settling_s"] is None for s in steps), "mean": {}, "worst": {}}
+        for name in METRICS:
+            values = [s[name] for s in steps]
+            known = [v for v in values if v is not None]
+            out["mean"][name] = float(np.mean(known)) if known else None
+            if name == "steady_state_error":
+                out["worst"][name] = max(known, key=abs) if known else None
+            else:
+                out["worst"][name] = (None if len(known) < len(values) or not known
+                                      else float(max(known)))
+        out["by_step"] = steps
+        return out
+
+
+def step_response(t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> dict:
+    """The step responses of a whole run (``ResponseAccumulator`` fed once)."""
+    accumulator = ResponseAccumulator()
+    accumulator.feed(t_ns, r, y)
+    return accumulator.result()

@@ -1,0 +1,98 @@
+"""Step-response metrics against python-control's ``step_info`` (a library we did not write) and
+a hand computation of the integrals, on a step run and on each cycle of a square wave."""
+
+import control
+import numpy as np
+import pytest
+
+from sma_nodes.core import Gains, RunConfig, SquareWave, Step, simulate
+from sma_nodes.core.response import ResponseAccumulator, step_response
+
+
+def expected(t_ns, r, y):
+    """One response by python-control and numpy: ``t_ns``, ``r``, ``y`` from its first sample
+    to its last (the reference constant over them)."""
+    t = (t_ns - t_ns[0]) * 1e-9
+    x = y - y[0]
+    info = control.step_info(x, t, yfinal=r[0] - y[0])
+    e = r - y
+    return {"rise_s": info["RiseTime"], "settling_s": info["SettlingTime"],
+            "overshoot_pct": info["Overshoot"], "steady_state_error": e[-1],
+            "iae": np.trapezoid(np.abs(e), t), "ise": np.trapezoid(e * e, t),
+            "itae": np.trapezoid(t * np.abs(e), t)}
+
+
+def assert_matches(found: dict, want: dict) -> None:
+    for name, value in want.items():
+        if np.isnan(value):
+            assert found[name] is None, name  # python-control: NaN, never settled
+        else:
+            assert found[name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
+
+
+@pytest.mark.quick
+def test_a_step_run_has_python_controls_step_info():
+    # a well damped and an overshooting PID: both have a rise, a settling and an overshoot
+    for gains in (Gains(4.5, 0.09, 0.001), Gains(5.0, 2.0, 0.1)):
+        trj = simulate(RunConfig(Step(10.0), gains), keep_trajectory=True,
+                       response=True).trajectory
+        found = step_response(trj.t_ns, trj.reference, trj.contraction)
+        start = int(np.flatnonzero(trj.reference != 0)[0])
+        want = expected(trj.t_ns[start:], trj.reference[start:], trj.contraction[start:])
+        assert found["responses"] == 1
+        assert_matches(found["by_step"][0], want)
+        assert found["worst"]["overshoot_pct"] == found["mean"]["overshoot_pct"]
+    assert want["overshoot_pct"] > 5.0  # the second one does overshoot: the metric is tested
+
+
+@pytest.mark.quick
+def test_each_cycle_of_a_square_wave_is_one_response():
+    config = RunConfig(SquareWave(0.1, 3), Gains(4.5, 0.09, 0.001))
+    result = simulate(config, keep_trajectory=True, response=True)
+    trj = result.trajectory
+    r = trj.reference
+    rises = np.flatnonzero((r != 0) & (np.concatenate(([0.0], r[:-1])) == 0))
+    assert len(rises) == 3 == result.response["responses"]
+    for k, start in enumerate(rises):
+        end = start + int(np.flatnonzero(r[start:] == 0)[0]) if (r[start:] == 0).any() \
+            else len(r)
+        want = expected(trj.t_ns[start:end], r[start:end], trj.contraction[start:end])
+        assert_matches(result.response["by_step"][k], want)
+    worst = result.response["worst"]
+    for name in ("rise_s", "settling_s", "iae", "itae"):
+        assert worst[name] == max(s[name] for s in result.response["by_step"])
+
+
+def test_chunks_do_not_change_the_metrics():
+    """Fed in chunks of any size (a chunk may end anywhere, on a switch too) or at once."""
+    trj = simulate(RunConfig(SquareWave(0.25, 2), Gains(5.0, 2.0, 0.1)),
+                   keep_trajectory=True).trajectory
+    whole = step_response(trj.t_ns, trj.reference, trj.contraction)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        cuts = np.sort(rng.choice(np.arange(1, len(trj)), size=40, replace=False))
+        accumulator = ResponseAccumulator()
+        for a, b in zip([0, *cuts], [*cuts, len(trj)]):
+            accumulator.feed(trj.t_ns[a:b], trj.reference[a:b], trj.contraction[a:b])
+        chunked = accumulator.result()
+        for one, other in zip(chunked["by_step"], whole["by_step"]):
+            for name, value in other.items():
+                assert one[name] == (value if value is None
+                                     else pytest.approx(value, rel=1e-12, abs=1e-15)), name
+
+
+def test_an_unsettled_response_is_the_worst_and_left_out_of_the_mean():
+    """A response that never enters the band: rise and settling None, counted, the worst None;
+    a response met at its second sample: rise 0, settled one sample after its start."""
+    ms = 1_000_000
+    r = np.concatenate((np.ones(500), np.zeros(500), np.ones(500)))
+    y = np.concatenate(([0.0], np.full(499, 0.5), np.zeros(501), np.ones(499)))
+    t = np.arange(len(r), dtype=np.int64) * ms
+    found = step_response(t, r, y)
+    assert found["responses"] == 2 and found["unsettled"] == 1
+    first, second = found["by_step"]
+    assert first["rise_s"] is None and first["settling_s"] is None
+    assert first["steady_state_error"] == 0.5 and first["overshoot_pct"] == 0.0
+    assert second["rise_s"] == 0.0 and second["settling_s"] == pytest.approx(1e-3)
+    assert found["worst"]["settling_s"] is None and found["mean"]["settling_s"] == 1e-3
+    assert first["iae"] == pytest.approx(0.5 * 1e-3 * (1.0 + 0.5) + 0.5 * 498e-3)  # trapezoid
