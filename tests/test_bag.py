@@ -27,7 +27,7 @@ CONFIG = RunConfig(SquareWave(0.125, 2), Gains(5.3877, 4.577, 5.1752))
 
 def record(path, config=CONFIG, chunk_size=64 * 1024):
     with BagWriter(path, config, chunk_size=chunk_size) as writer:
-        result = simulate(config, sink=writer.write_chunk)
+        result = simulate(config, sink=writer.write_chunk, response=True)
     return result
 
 
@@ -47,7 +47,7 @@ def test_sample_bag_evaluates_to_its_recomputed_run():
     it."""
     evaluation = evaluate_bag(SAMPLE)
     config = RunConfig.from_dict(evaluation.config)
-    local = simulate(config)
+    local = simulate(config, response=True)
     for key, value in local.costs.as_dict().items():
         assert getattr(evaluation.costs, key) == pytest.approx(value, rel=1e-12)
 

@@ -1,12 +1,17 @@
 """Step-response metrics against python-control's ``step_info`` (a library we did not write) and
 a hand computation of the integrals, on a step run and on each cycle of a square wave."""
 
+import json
+
 import control
 import numpy as np
 import pytest
+from commands import sma_rig
 
 from sma_nodes.core import Gains, RunConfig, SquareWave, Step, simulate
 from sma_nodes.core.response import ResponseAccumulator, step_response
+from sma_nodes.core.simulate import RunCost
+from sma_nodes.errors import SmaError
 
 
 def expected(t_ns, r, y):
@@ -96,3 +101,38 @@ def test_an_unsettled_response_is_the_worst_and_left_out_of_the_mean():
     assert second["rise_s"] == 0.0 and second["settling_s"] == pytest.approx(1e-3)
     assert found["worst"]["settling_s"] is None and found["mean"]["settling_s"] == 1e-3
     assert first["iae"] == pytest.approx(0.5 * 1e-3 * (1.0 + 0.5) + 0.5 * 498e-3)  # trapezoid
+
+
+@pytest.mark.quick
+def test_iae_ise_itae_costs_are_the_sums_over_the_responses():
+    """The optimiser's costs: the responses' integrals summed, normalized by the same integral
+    of the reference (closed forms: a constant target over the response's duration)."""
+    config = RunConfig(SquareWave(0.25, 2), Gains(5.0, 2.0, 0.1))
+    result = simulate(config, keep_trajectory=True, response=True)
+    steps = result.response["by_step"]
+    r, t = result.trajectory.reference, result.trajectory.t_ns * 1e-9
+    rises = np.flatnonzero((r != 0) & (np.concatenate(([0.0], r[:-1])) == 0))
+    ends = [int(k) for k in np.flatnonzero((r == 0) & (np.concatenate(([0.0], r[:-1])) != 0))]
+    durations = [t[e - 1] - t[s] for s, e in zip(rises, [*ends, len(r)])]
+    level = r[rises[0]]
+    scales = {"iae": level * sum(durations), "ise": level ** 2 * sum(durations),
+              "itae": level * sum(d * d for d in durations) / 2}
+    for name in ("iae", "ise", "itae"):
+        total = sum(s[name] for s in steps)
+        assert result.costs.value(name) == pytest.approx(total, rel=1e-12)
+        assert result.costs.value(name, True) == pytest.approx(total / scales[name], rel=1e-9)
+        assert RunCost(config, name)(config.controller) == pytest.approx(total, rel=1e-12)
+    with pytest.raises(SmaError, match="no step response was computed"):
+        simulate(config).costs.value("iae")
+
+
+def test_optimise_minimises_a_response_cost_from_the_command_line(tmp_path):
+    out = sma_rig("optimise", "--cost", "iae", "--frequency", "1", "--cycles", "1",
+                  "--method", "nelder-mead", "--starts", "1", "--max-evaluations", "20",
+                  "--journal", str(tmp_path / "journal"), "--json")
+    summary = json.loads(out.stdout)
+    assert summary["cost_function"] == "iae"
+    best = simulate(RunConfig(SquareWave(1.0, 1), Gains(summary["kp"], summary["ki"],
+                                                        summary["kd"])), response=True)
+    assert summary["cost"] == pytest.approx(best.costs.iae, rel=1e-12)
+    assert summary["normalized"] == pytest.approx(best.costs.iae_normalized, rel=1e-12)

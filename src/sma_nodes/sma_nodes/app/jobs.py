@@ -158,7 +158,7 @@ def optimise_job(config: RunConfig, settings: OptimiseSettings,
     is one) and the optimal run's configuration."""
     result = run_optimisation(config, settings, report)
     best = config.with_controller(best_params(config, result.x))
-    final = simulate(best).costs
+    final = simulate(best, response=True).costs
     summary = {"controller": config.controller_name, **best.controller.as_dict(),
                "cost": result.cost, "normalized": final.value(settings.cost, True),
                "evaluations": result.evaluations, "wall_time_s": result.wall_time_s,

@@ -53,7 +53,7 @@ from sma_nodes.core.optimise import (
 )
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave
-from sma_nodes.core.simulate import RunConfig, simulate
+from sma_nodes.core.simulate import RunConfig, run_cost
 from sma_nodes.core.wirefile import load_wire, read_yaml
 from sma_nodes.errors import ParameterError, SmaError
 
@@ -338,7 +338,7 @@ class BandObjective:
 
     def errors(self, x: Sequence[float]) -> np.ndarray:
         """e_n[wire, frequency] of ``x``."""
-        return np.array([[simulate(self.run_config(x, m, f)).costs.value(self.cost, True)
+        return np.array([[run_cost(self.run_config(x, m, f), self.cost, True)
                           for f in self.frequencies] for m in self.members])
 
     def per_wire(self, errors: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ from sma_nodes.core.optimise import (
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.schedule import Scheme
-from sma_nodes.core.simulate import RunConfig, RunCost, simulate
+from sma_nodes.core.simulate import RunConfig, RunCost, run_cost
 from sma_nodes.core.thesis import TABLES, at_most_printed
 from sma_nodes.engine.parallel import RunPool
 
@@ -162,8 +162,8 @@ class _Evaluate:
     def __call__(self, item: tuple[str, ControllerParams, float | str]) -> float:
         cost, params, frequency = item
         row = Row(cost, frequency, Gains(), "nan")
-        return simulate(row.config(self.cycles, self.scheme, params, self.wire,
-                                   self.surface)).costs.value(cost, True)
+        return run_cost(row.config(self.cycles, self.scheme, params, self.wire, self.surface),
+                        cost, True)
 
 
 def bandwidth(frequencies: list[float], errors: np.ndarray, e_star: float) -> float | None:
@@ -258,8 +258,8 @@ class _Landscape:
     surface: FodSurface
 
     def __call__(self, params: ControllerParams) -> float:
-        return simulate(self.row.config(self.cycles, self.scheme, params, self.wire,
-                                        self.surface)).costs.value(self.row.cost, True)
+        return run_cost(self.row.config(self.cycles, self.scheme, params, self.wire,
+                                        self.surface), self.row.cost, True)
 
 
 def cost_landscape(result: RowResult, cycles: int, scheme: Scheme, pool: RunPool,

@@ -226,7 +226,8 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
             first = int(np.flatnonzero(wanted != r)[0])
             raise BagError(f"{bag.path}: the recorded reference differs from the run record's "
                            f"at sample {first} (t = {t_ns[first] * 1e-9:.6f} s)")
-    costs = compute_costs(reference, t_ns, r, y)
+    response = step_response(t_ns, r, y)
+    costs = compute_costs(reference, t_ns, r, y).with_response(response)
     clock = [c for t, c in bag.channels.items() if t.rstrip("/").split("/")[-1] == "clock"
              and c.count()]
     inferred = {
@@ -248,4 +249,4 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
                                  "piecewise linearly onto the switch times")
         inferred["switch_time_tolerance_ns"] = float(tolerance)
     return Evaluation(costs, len(t_ns), float(t_ns[-1]) * 1e-9, record, reference.describe(),
-                      inferred, step_response(t_ns, r, y))
+                      inferred, response)

@@ -6,7 +6,7 @@ offline evaluation of a bag feeds it the recorded arrays in one go.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -14,12 +14,18 @@ from sma_nodes.core.reference import Reference
 from sma_nodes.errors import SmaError
 
 DELTA_Y_D = 7.4  # desired travel Δy_d of J3, mm (2 % strain)
-COSTS = ("j1", "j2", "j3")
+THESIS_COSTS = ("j1", "j2", "j3")
+# sums over the run's step responses (core.response): computed only for runs that ask for them
+RESPONSE_COSTS = ("iae", "ise", "itae")
+COSTS = THESIS_COSTS + RESPONSE_COSTS
 
 
 @dataclass(frozen=True)
 class Costs:
-    """The three costs and their normalized errors; None where undefined (J2, J3 of a step)."""
+    """The thesis's three costs and their normalized errors (None where undefined: J2, J3 of a
+    step), and the step-response costs IAE, ISE, ITAE summed over the run's responses (None
+    unless the run computed its step response: ``simulate(response=True)``, the graph, a bag),
+    each normalized by the same integral of the reference (of |r|, r², t |r|)."""
 
     j1: float
     j1_normalized: float
@@ -27,13 +33,34 @@ class Costs:
     j2_normalized: float | None
     j3: float | None
     j3_normalized: float | None
+    iae: float | None = None
+    iae_normalized: float | None = None
+    ise: float | None = None
+    ise_normalized: float | None = None
+    itae: float | None = None
+    itae_normalized: float | None = None
 
     def value(self, name: str, normalized: bool = False) -> float:
         result = getattr(self, f"{name}_normalized" if normalized else name)
+        if result is None and name in RESPONSE_COSTS:
+            raise SmaError(f"cost {name!r} is undefined for this run (no step response was "
+                           "computed, or the reference never steps to a target)")
         if result is None:
             raise SmaError(f"cost {name!r} is undefined for this reference (a step has no "
                            "switch times)")
         return result
+
+    def with_response(self, response: dict) -> Costs:
+        """These costs and the step-response costs of ``response`` (``core.response``)."""
+        steps = response["by_step"]
+        if not steps:
+            return self
+        totals = {}
+        for name in RESPONSE_COSTS:
+            total = sum(s[name] for s in steps)
+            scale = sum(s[f"{name}_reference"] for s in steps)
+            totals.update({name: total, f"{name}_normalized": total / scale if scale else None})
+        return replace(self, **totals)
 
     def as_dict(self) -> dict:
         return asdict(self)

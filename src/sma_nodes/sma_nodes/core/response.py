@@ -84,9 +84,14 @@ class _Step:
                 else (self.upper_t - self.lower_t) * 1e-9)
         settling = None if self.settled_t is None else (self.settled_t - self.t0) * 1e-9
         overshoot = max(0.0, 100.0 * (self.peak - size) / size) if size > 0 else 0.0
+        duration = (self.last[0] - self.t0) * 1e-9
+        level = abs(self.target)
         return {"t0_s": self.t0 * 1e-9, "rise_s": rise, "settling_s": settling,
                 "overshoot_pct": overshoot, "steady_state_error": self.last[1],
-                "iae": self.iae, "ise": self.ise, "itae": self.itae}
+                "iae": self.iae, "ise": self.ise, "itae": self.itae,
+                # the same integrals of the reference, which normalize them (costs.Costs)
+                "iae_reference": level * duration, "ise_reference": level ** 2 * duration,
+                "itae_reference": level * duration ** 2 / 2}
 
 
 class ResponseAccumulator:

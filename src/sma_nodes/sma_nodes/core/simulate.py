@@ -13,7 +13,7 @@ import numpy as np
 from sma_nodes.core import controllers, kernel
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
-from sma_nodes.core.costs import CostAccumulator, Costs
+from sma_nodes.core.costs import RESPONSE_COSTS, CostAccumulator, Costs
 from sma_nodes.core.model import Controller, Plant
 from sma_nodes.core.params import CurrentLimits, FodSurface, Wire
 from sma_nodes.core.reference import (
@@ -267,15 +267,18 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
     pending.current[-1] = controller.step(float(pending.reference[-1]), plant.contraction,
                                           last_t)
     emit(pending)
-    return RunResult(costs=costs.result(), steps=steps, sim_time_s=last_t * 1e-9,
+    response_record = responses.result() if responses is not None else None
+    totals = costs.result()
+    return RunResult(costs=totals.with_response(response_record) if response_record else totals,
+                     steps=steps, sim_time_s=last_t * 1e-9,
                      wall_time_s=time.perf_counter() - start,
                      trajectory=Trajectory.concatenate(kept) if keep_trajectory else None,
-                     response=responses.result() if responses is not None else None)
+                     response=response_record)
 
 
 def run_cost(config: RunConfig, cost: str, normalized: bool = False) -> float:
     """The cost of one run (what the optimiser minimises)."""
-    return simulate(config).costs.value(cost, normalized)
+    return simulate(config, response=cost in RESPONSE_COSTS).costs.value(cost, normalized)
 
 
 @dataclass(frozen=True)
@@ -297,7 +300,7 @@ class RunCost:
         return run_cost(self.run_config(x), self.cost, self.normalized)
 
     def costs(self, x) -> Costs:
-        return simulate(self.run_config(x)).costs
+        return simulate(self.run_config(x), response=self.cost in RESPONSE_COSTS).costs
 
 
 def warm_up() -> None:

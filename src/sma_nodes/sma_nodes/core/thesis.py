@@ -32,8 +32,8 @@ TABLES = {"j1": TABLE_6_1_J1, "j2": TABLE_6_2_J2, "j3": TABLE_6_3_J3}
 
 def thesis_row(cost: str, frequency: float | str) -> tuple | None:
     """(Kp, Ki, Kd, printed e_n as a float) of the row for ``frequency`` ("step" for the
-    step), if any."""
-    for row in TABLES[cost]:
+    step), if any (none for a cost the thesis did not use)."""
+    for row in TABLES.get(cost, ()):
         if row[0] == frequency:
             return (*row[1:4], float(row[4]))
     return None

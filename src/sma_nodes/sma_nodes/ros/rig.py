@@ -552,9 +552,9 @@ class RigClient:
         accumulator = CostAccumulator(self.rig.config.reference)
         accumulator.feed(trajectory.t_ns, trajectory.reference, trajectory.contraction)
         steps = len(trajectory) - 1
-        return RunResult(accumulator.result(), steps, float(trajectory.t_ns[-1]) * 1e-9, wall,
-                         trajectory, step_response(trajectory.t_ns, trajectory.reference,
-                                                   trajectory.contraction))
+        response = step_response(trajectory.t_ns, trajectory.reference, trajectory.contraction)
+        return RunResult(accumulator.result().with_response(response), steps,
+                         float(trajectory.t_ns[-1]) * 1e-9, wall, trajectory, response)
 
     def wait_for_end(self) -> None:
         """Spin until the plant reports the run done and the recorder has written it all."""
