@@ -6,12 +6,18 @@ import json
 import control
 import numpy as np
 import pytest
-from commands import sma_rig
+from commands import one_line_error, sma_rig
 
 from sma_nodes.core import Gains, RunConfig, SquareWave, Step, simulate
-from sma_nodes.core.response import ResponseAccumulator, step_response
+from sma_nodes.core.response import (
+    INFEASIBLE,
+    Requirement,
+    ResponseAccumulator,
+    penalised,
+    step_response,
+)
 from sma_nodes.core.simulate import RunCost
-from sma_nodes.errors import SmaError
+from sma_nodes.errors import ParameterError, SmaError
 
 
 def expected(t_ns, r, y):
@@ -136,3 +142,52 @@ def test_optimise_minimises_a_response_cost_from_the_command_line(tmp_path):
                                                         summary["kd"])), response=True)
     assert summary["cost"] == pytest.approx(best.costs.iae, rel=1e-12)
     assert summary["normalized"] == pytest.approx(best.costs.iae_normalized, rel=1e-12)
+
+
+def test_a_requirement_is_parsed_checked_and_penalised():
+    response = {"responses": 2, "worst": {"overshoot_pct": 6.0, "settling_s": None,
+                                          "steady_state_error": -0.3}}
+    over, settle, error = (Requirement.parse(t) for t in
+                           ("overshoot<=5", "settling<=2", "steady-state-error <= 0.5"))
+    assert (over.name, over.bound, str(over)) == ("overshoot", 5.0, "overshoot<=5")
+    assert over.violation(response) == pytest.approx(0.2)  # 6 against 5: 20 % over
+    assert settle.violation(response) == 1000.0  # never settled: broken
+    assert error.violation(response) == 0.0  # |-0.3| <= 0.5
+    assert error.report(response) == {"require": "steady-state-error<=0.5", "value": 0.3,
+                                      "met": True, "active": False}
+    assert penalised(7.0, response, [error]) == 7.0
+    assert penalised(7.0, response, [over, error]) == pytest.approx(INFEASIBLE + 0.2)
+    for bad in ("overshoot", "overshoot<5", "bogus<=1", "rise<=x", "rise<=-1", "rise<=inf"):
+        with pytest.raises(ParameterError, match="require"):
+            Requirement.parse(bad)
+
+
+def test_optimise_meets_a_requirement_the_unconstrained_optimum_breaks(tmp_path):
+    """The same Nelder-Mead search from the thesis's gains, with and without a bound on the
+    steady-state error: without, its optimum breaks the bound; with, it meets it, leans on it
+    (active) and costs more - and an independent run of its gains has the reported value."""
+    run = ["optimise", "--frequency", "0.25", "--cycles", "1", "--method", "nelder-mead",
+           "--starts", "1", "--start", "1.1477,0.4265,1.346", "--max-evaluations", "150",
+           "--json"]
+    free = json.loads(sma_rig(*run).stdout)
+    bound = json.loads(sma_rig(*run, "--require", "steady-state-error<=0.2").stdout)
+
+    def worst_error(summary):
+        gains = Gains(summary["kp"], summary["ki"], summary["kd"])
+        return abs(simulate(RunConfig(SquareWave(0.25, 1), gains), response=True)
+                   .response["worst"]["steady_state_error"])
+
+    assert worst_error(free) > 0.2
+    (report,) = bound["requirements"]
+    assert report["met"] and report["value"] <= 0.2
+    assert report["value"] == pytest.approx(worst_error(bound), rel=1e-12)
+    assert report["active"] is (report["value"] >= 0.99 * 0.2)
+    assert bound["cost"] >= free["cost"]
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--require", "bogus<=3"], "require = 'bogus<=3'"),
+    (["--require", "overshoot<=5", "--frequencies", "0.25,0.5"], "--require overshoot<=5"),
+])
+def test_a_bad_requirement_is_refused_in_one_line(args, fragment):
+    one_line_error(sma_rig("optimise", "--frequency", "0.25", *args, ok=False), fragment)

@@ -158,7 +158,8 @@ def optimise_job(config: RunConfig, settings: OptimiseSettings,
     is one) and the optimal run's configuration."""
     result = run_optimisation(config, settings, report)
     best = config.with_controller(best_params(config, result.x))
-    final = simulate(best, response=True).costs
+    final_run = simulate(best, response=True)
+    final = final_run.costs
     summary = {"controller": config.controller_name, **best.controller.as_dict(),
                "cost": result.cost, "normalized": final.value(settings.cost, True),
                "evaluations": result.evaluations, "wall_time_s": result.wall_time_s,
@@ -166,8 +167,15 @@ def optimise_job(config: RunConfig, settings: OptimiseSettings,
                "method": settings.method, "reference": config.reference.describe(),
                "backend": settings.backend, "agreement": result.agreement,
                "warning": result.warning}
-    if result.warning:  # one line: the budget ran out before the searches agreed
-        print(f"warning: {result.warning}", file=sys.stderr, flush=True)
+    if settings.requirements:  # how the optimum meets each: value, met, active
+        summary["cost"] = final.value(settings.cost)  # its own, not the infeasible's penalty
+        summary["requirements"] = [r.report(final_run.response) for r in settings.requirements]
+        if not all(r["met"] for r in summary["requirements"]):
+            summary["warning"] = "; ".join(filter(None, (
+                summary["warning"], "no run met every requirement: the result is the least "
+                "infeasible one")))
+    if summary["warning"]:  # one line: the budget ran out before the searches agreed
+        print(f"warning: {summary['warning']}", file=sys.stderr, flush=True)
     row = thesis_row(settings.cost, config)
     if row:
         summary["thesis"] = {"controller": "pid", "kp": row[0], "ki": row[1], "kd": row[2],

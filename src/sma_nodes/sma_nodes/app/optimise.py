@@ -26,6 +26,7 @@ from sma_nodes.core.optimise import (
     initial_points,
     optimise,
 )
+from sma_nodes.core.response import Requirement, penalised
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.engine.cluster import (
@@ -58,6 +59,7 @@ class OptimiseSettings:
     rig_namespace: str | None = None  # graph: attach to running nodes instead of starting them
     space: SearchSpace | None = None  # None: the controller's declared space (config.space())
     compose: bool = False  # graph: the rig's nodes in this process (compose.ComposedRig)
+    requirements: tuple[Requirement, ...] = ()  # --require: bounds on the step response
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -78,8 +80,10 @@ class OptimiseSettings:
         """The one way settings are made from option values (the CLI's arguments, the
         optimiser node's parameters), by field name; other names are ignored. ``start``: the
         given starting points as ``SearchSpace.points`` takes them."""
-        names = {f.name for f in fields(cls)} - {"given", "space"}
+        names = {f.name for f in fields(cls)} - {"given", "space", "requirements"}
         return cls(given=space.points(start or (), "--start"), space=space,
+                   requirements=tuple(Requirement.parse(text)
+                                      for text in options.get("require") or ()),
                    **{name: value for name, value in options.items() if name in names})
 
 
@@ -138,10 +142,11 @@ class GraphCost:
     optimiser's graph backend (same interface as the in-process ``RunCost``), built on the
     rig's public API (``Rig.run``)."""
 
-    def __init__(self, rig, cost: str, bag_dir: str | Path) -> None:
+    def __init__(self, rig, cost: str, bag_dir: str | Path, requirements: tuple = ()) -> None:
         self.rig = rig
         self.cost = cost
         self.bag_dir = Path(bag_dir)
+        self.requirements = requirements
         self.count = 0
 
     def __call__(self, x) -> float:
@@ -151,7 +156,9 @@ class GraphCost:
         # overwritten or removed (each optimisation has a folder of its own)
         params = x if isinstance(x, ControllerParams) else best_params(self.rig.config, x)
         self.rig.run(params, bag=bag)
-        return evaluate_bag(bag).costs.value(self.cost)
+        evaluation = evaluate_bag(bag)
+        return penalised(evaluation.costs.value(self.cost), evaluation.response,
+                         self.requirements)
 
 
 def run_optimisation(config: RunConfig, settings: OptimiseSettings,
@@ -181,6 +188,8 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
                       "method": settings.method, "max_evaluations": settings.max_evaluations,
                       "seed": settings.seed,
                       "space": [[d.name, d.low, d.high, d.scale] for d in space.dimensions]}
+            if settings.requirements:  # (absent without: older journals stay resumable)
+                header["requirements"] = [str(r) for r in settings.requirements]
             journal = JournalCost(None, settings.journal, header, on_evaluation=progress)
             stack.callback(journal.close)
         if settings.backend == "graph":
@@ -197,9 +206,9 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
             # a folder of this optimisation's own, even if another starts in the same second
             folder = new_folder(settings.bag_dir, time.strftime("optimise_%Y%m%d_%H%M%S"))
             stack.callback(remove_if_empty, folder)
-            evaluate = GraphCost(rig, settings.cost, folder)
+            evaluate = GraphCost(rig, settings.cost, folder, settings.requirements)
         else:
-            evaluate = RunCost(config, settings.cost)
+            evaluate = RunCost(config, settings.cost, requirements=settings.requirements)
             if not settings.journal and on_update is None:
                 pool = stack.enter_context(make_pool(settings.cluster, settings.workers))
         if journal is not None:

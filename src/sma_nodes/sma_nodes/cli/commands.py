@@ -145,6 +145,10 @@ def cmd_optimise(args: argparse.Namespace) -> int:
     from sma_nodes.app import jobs
 
     options.check_attach(args)
+    if args.require and (args.controller == "external" or args.compare or args.frequencies
+                         or args.population or args.population_samples is not None):
+        raise UsageError(f"--require {args.require[0]}: bounds a nominal optimisation only "
+                         "(not yet --controller external, --compare or robust tuning)")
     if args.controller == "external":
         return cmd_tune_external(args)
     if args.tune:

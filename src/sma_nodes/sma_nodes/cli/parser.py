@@ -16,6 +16,7 @@ from sma_nodes.core import controllers
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, GRIDS, Noise
 from sma_nodes.core.optimise import BUDGETS, DEFAULT_METHOD, METHODS
+from sma_nodes.core.response import REQUIRABLE
 from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import ParameterError
 from sma_nodes.nodes.config import LIMITS, REFERENCE, SCHEME, SURFACE, WIRE
@@ -208,7 +209,12 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
     budgets = ", ".join(f"{m} {n}" for m, n in BUDGETS.items() if m != "nelder-mead")
 
     group = parser.add_argument_group("optimiser")
-    group.add_argument("--cost", choices=COSTS, default="j1")
+    group.add_argument("--cost", choices=COSTS, default="j1",
+                       help="j1-j3: the thesis's; iae, ise, itae: over the step responses")
+    group.add_argument("--require", action="append", metavar="NAME<=BOUND",
+                       help="a bound on every step response (repeatable; names "
+                       f"{', '.join(REQUIRABLE)}; e.g. overshoot<=5 settling<=2.0): a run "
+                       "that breaks one is infeasible; the result says which are active")
     group.add_argument("--starts", type=int, default=8, help="number of starting points")
     group.add_argument("--start", action="append", metavar="X1,X2,...",
                        help="a given starting point, the controller's parameters in order "

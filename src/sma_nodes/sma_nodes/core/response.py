@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sma_nodes.errors import ParameterError
+
 RISE_LIMITS = (0.1, 0.9)
 SETTLING_BAND = 0.02
 METRICS = ("rise_s", "settling_s", "overshoot_pct", "steady_state_error", "iae", "ise", "itae")
@@ -154,3 +156,76 @@ def step_response(t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> dict:
     accumulator = ResponseAccumulator()
     accumulator.feed(t_ns, r, y)
     return accumulator.result()
+
+
+# ---------------------------------------------------------------- requirements
+
+# the names a requirement takes -> the metric it bounds (the worst response's)
+REQUIRABLE = {"rise": "rise_s", "settling": "settling_s", "overshoot": "overshoot_pct",
+              "steady-state-error": "steady_state_error", "iae": "iae", "ise": "ise",
+              "itae": "itae"}
+INFEASIBLE = 1e9  # the cost of a run that breaks a requirement, plus its relative violations
+ACTIVE = 0.01  # a met requirement within this share of its bound is active at the optimum
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """An upper bound on a step-response metric of every response of a run (``--require
+    overshoot<=5``: no response overshoots by more than 5 %): the worst response's value
+    (the steady-state error's in size) must not exceed it, and a rise or settling that never
+    happens breaks it."""
+
+    name: str
+    bound: float
+
+    @classmethod
+    def parse(cls, text: str) -> Requirement:
+        name, sep, bound = str(text).partition("<=")
+        name = name.strip()
+        if not sep or name not in REQUIRABLE:
+            raise ParameterError("require", text, "takes NAME<=BOUND with NAME one of "
+                                 f"{list(REQUIRABLE)} (e.g. overshoot<=5, settling<=2.0)")
+        try:
+            value = float(bound)
+        except ValueError:
+            raise ParameterError("require", text, "its bound must be a number") from None
+        if not math.isfinite(value) or value < 0:
+            raise ParameterError("require", text, "its bound must be a finite number >= 0")
+        return cls(name, value)
+
+    def __str__(self) -> str:
+        return f"{self.name}<={self.bound:g}"
+
+    def value(self, response: dict) -> float | None:
+        """The worst response's value of the metric (None: a rise or settling that never
+        happened, or no response at all)."""
+        if not response["responses"]:
+            return None
+        value = response["worst"][REQUIRABLE[self.name]]
+        return None if value is None else abs(value)
+
+    def violation(self, response: dict) -> float:
+        """0 when met; else by how much it is broken, relative to the bound (1000 when the
+        metric never happened)."""
+        value = self.value(response)
+        if value is None:
+            return 1000.0
+        return max(0.0, (value - self.bound) / max(self.bound, 1e-12))
+
+    def report(self, response: dict) -> dict:
+        """How the run meets it: its value, met or not, and whether it is active (met within
+        ``ACTIVE`` of the bound: the optimum leans on it)."""
+        value = self.value(response)
+        met = self.violation(response) == 0.0
+        return {"require": str(self), "value": value, "met": met,
+                "active": bool(met and value is not None
+                               and value >= (1.0 - ACTIVE) * self.bound)}
+
+
+def penalised(cost: float, response: dict, requirements) -> float:
+    """``cost`` if the run meets every requirement; else ``INFEASIBLE`` plus the sum of the
+    relative violations, so that every feasible run is better than any infeasible one, and of
+    two infeasible ones the less infeasible is better (the search is led back to the
+    feasible region)."""
+    broken = sum(r.violation(response) for r in requirements)
+    return cost if broken == 0.0 else INFEASIBLE + broken

@@ -23,7 +23,7 @@ from sma_nodes.core.reference import (
     reference_from_values,
     reference_specs,
 )
-from sma_nodes.core.response import ResponseAccumulator
+from sma_nodes.core.response import ResponseAccumulator, penalised
 from sma_nodes.core.schedule import CHUNK_STEPS, Scheme
 from sma_nodes.core.schema import Spec, build, dump, specs
 from sma_nodes.core.space import SearchSpace
@@ -290,6 +290,7 @@ class RunCost:
     config: RunConfig
     cost: str
     normalized: bool = False
+    requirements: tuple = ()  # core.response.Requirement: a run that breaks one is penalised
 
     def run_config(self, x) -> RunConfig:
         if isinstance(x, ControllerParams):
@@ -297,7 +298,11 @@ class RunCost:
         return self.config.with_vector(x)
 
     def __call__(self, x) -> float:
-        return run_cost(self.run_config(x), self.cost, self.normalized)
+        if not self.requirements:
+            return run_cost(self.run_config(x), self.cost, self.normalized)
+        run = simulate(self.run_config(x), response=True)
+        return penalised(run.costs.value(self.cost, self.normalized), run.response,
+                         self.requirements)
 
     def costs(self, x) -> Costs:
         return simulate(self.run_config(x), response=self.cost in RESPONSE_COSTS).costs
