@@ -12,6 +12,7 @@ from commands import one_line_error, sma_rig
 
 from sma_nodes.core import RunConfig, Scheme, SquareWave, Step, controllers, simulate
 from sma_nodes.core.controllers.inverse_pid import InversePidParams
+from sma_nodes.core.controllers.pid_2dof import Pid2DofParams
 from sma_nodes.core.controllers.sliding_mode import SlidingModeParams
 from sma_nodes.core.params import FodSurface, Wire
 
@@ -19,7 +20,7 @@ TESTS = Path(__file__).resolve().parent
 
 
 def test_registry_lists_the_built_in_controllers_with_their_search_spaces():
-    assert {"pid", "sliding-mode", "inverse-pid"} <= set(controllers.names())
+    assert {"pid", "sliding-mode", "inverse-pid", "pid-2dof"} <= set(controllers.names())
     pid = controllers.get("pid").space()
     assert pid.names == ("kp", "ki", "kd")
     assert [(d.low, d.high, d.scale, d.starts_high, d.floor) for d in pid.dimensions] == [
@@ -149,7 +150,8 @@ def test_a_controller_of_another_package_is_found_through_its_entry_point(tmp_pa
     (site / "toy_controller.py").write_text((TESTS / "toy_controller.py").read_text())
     monkeypatch.setenv("PYTHONPATH", str(site))
     listed = json.loads(sma_rig("controllers", "--json").stdout)["controllers"]
-    assert [c["name"] for c in listed] == ["pid", "sliding-mode", "inverse-pid", "toy-p"]
+    assert [c["name"] for c in listed] == ["pid", "sliding-mode", "inverse-pid", "pid-2dof",
+                                           "toy-p"]
     out = sma_rig("simulate", "--controller", "toy-p", "--set", "gain=0.3", "--bias", "0.2",
                   "--frequency", "0.5", "--cycles", "1", "--json")
     assert json.loads(out.stdout)["j1"] == simulate(toy_config()).costs.j1
@@ -170,7 +172,8 @@ def test_a_plugin_that_fails_is_refused_in_one_line(tmp_path, monkeypatch, sourc
 
 
 def test_every_controller_and_a_custom_model_through_the_graph(domain, toy_path, tmp_path):
-    """sliding-mode, inverse-pid (whose node gets the model as parameters) and the toy, on a
+    """sliding-mode, inverse-pid (whose node gets the model as parameters), pid-2dof with its
+    features on and the toy, on a
     non-default wire and FOD surface, through the graph equal the in-process runs to 1e-12."""
     from test_rig import assert_same_run
 
@@ -181,7 +184,9 @@ def test_every_controller_and_a_custom_model_through_the_graph(domain, toy_path,
     configs = [RunConfig(SquareWave(0.25, 1), SlidingModeParams(), Scheme("v-rkfd"), wire,
                          surface),
                RunConfig(SquareWave(0.25, 1), InversePidParams(), Scheme(), wire, surface),
-               RunConfig(SquareWave(0.5, 1), toy_config().controller, Scheme(), wire, surface)]
+               RunConfig(SquareWave(0.5, 1), toy_config().controller, Scheme(), wire, surface),
+               RunConfig(SquareWave(0.5, 1), Pid2DofParams(tf=0.05, b_weight=0.7, c_weight=0.0,
+                                                           tt=1.0), Scheme(), wire, surface)]
     assert simulate(configs[0]).costs != simulate(RunConfig(SquareWave(0.25, 1),
                                                             SlidingModeParams())).costs
     for config in configs:

@@ -40,7 +40,7 @@ from sma_nodes.core.schema import Spec, specs
 from sma_nodes.core.space import Dimension, SearchSpace
 from sma_nodes.errors import ParameterError, SmaError
 
-BUILT_IN = ("pid", "sliding_mode", "inverse_pid")
+BUILT_IN = ("pid", "sliding_mode", "inverse_pid", "pid_2dof")
 ENTRY_POINTS = "sma_nodes.controllers"  # other packages' controller modules
 
 
