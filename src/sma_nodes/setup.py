@@ -15,6 +15,7 @@ NODES = {
     "replay": "sma_nodes.nodes.replay:main",
     "optimiser": "sma_nodes.app.optimiser_node:main",
     "exciter": "sma_nodes.nodes.exciter:main",
+    "live": "sma_nodes.nodes.live:main",
 }
 
 EXECUTABLES = {**NODES, "sma-rig": "sma_nodes.cli:main"}
@@ -29,7 +30,7 @@ setup(
         (f"share/{PACKAGE}/foxglove", ["share/foxglove/sma_rig.json"]),
     ],
     python_requires=">=3.10",
-    install_requires=["numpy", "scipy", "mcap", "pyyaml", "rosbags"],
+    install_requires=["numpy", "scipy", "mcap", "pyyaml", "rosbags", "foxglove-sdk"],
     extras_require={"fast": ["numba"], "plots": ["matplotlib"]},
     zip_safe=True,
     maintainer="sma_nodes developers",

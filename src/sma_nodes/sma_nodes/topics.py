@@ -139,3 +139,32 @@ def check_topic(topic: str, what: str = "topic") -> str:
         raise ParameterError(what, topic, "not a ROS topic name (e.g. /rig1/contraction: "
                              "letters, digits and _ between single /)")
     return topic
+
+
+# /diagnostics (absolute: one for the whole system), forwarded by the live view if a node
+# publishes it; the full ros2msg definition as Foxglove reads a schema (dependencies inlined)
+DIAGNOSTICS = "/diagnostics"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+_SEPARATOR = "=" * 80 + "\n"
+DIAGNOSTICS_DEFINITION = (  # not a rig topic: not in MSG_DEFINITIONS (the bags' schemas)
+    "std_msgs/Header header\n"
+    "DiagnosticStatus[] status\n"
+    f"{_SEPARATOR}MSG: std_msgs/Header\n"
+    "builtin_interfaces/Time stamp\n"
+    "string frame_id\n"
+    f"{_SEPARATOR}MSG: builtin_interfaces/Time\n"
+    "int32 sec\n"
+    "uint32 nanosec\n"
+    f"{_SEPARATOR}MSG: diagnostic_msgs/DiagnosticStatus\n"
+    "byte OK=0\n"
+    "byte WARN=1\n"
+    "byte ERROR=2\n"
+    "byte STALE=3\n"
+    "byte level\n"
+    "string name\n"
+    "string message\n"
+    "string hardware_id\n"
+    "KeyValue[] values\n"
+    f"{_SEPARATOR}MSG: diagnostic_msgs/KeyValue\n"
+    "string key\n"
+    "string value\n")

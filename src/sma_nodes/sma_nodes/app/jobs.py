@@ -88,7 +88,8 @@ def run_summary(config: RunConfig, result, backend: str) -> dict:
 
 def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
             csv: str | None = None, executor: str = "events", timeout: float = 10.0,
-            attach: str | None = None, force: bool = False, compose: bool = False) -> dict:
+            attach: str | None = None, force: bool = False, compose: bool = False,
+            live: dict | None = None) -> dict:
     """One run, streamed to a CSV file and/or recorded to a bag; its summary (``compose``:
     through the graph on a composed rig). Both targets are checked before anything starts:
     an existing CSV file is replaced only with ``force``, a bag folder must be new (or
@@ -104,7 +105,7 @@ def run_job(config: RunConfig, backend: str = "inproc", bag: str | None = None,
     try:
         if backend == "graph":
             result = run_graph(config, bag=bag, executor=executor, timeout=timeout,
-                               attach=attach, compose=compose)
+                               attach=attach, compose=compose, live=live)
             if sink:
                 sink(result.trajectory)
         else:

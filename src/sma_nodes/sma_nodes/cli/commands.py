@@ -39,7 +39,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         summary = jobs.run_job(config_from_args(args), args.backend, args.bag, args.csv,
                                args.executor, args.timeout, args.attach, force=args.force,
-                               compose=args.compose)
+                               compose=args.compose, live=options.live_view(args))
     print_json(summary) if args.json else print(fmt.format_costs(summary))
     return 0
 
@@ -52,6 +52,7 @@ def cmd_rig(args: argparse.Namespace) -> int:
     if not 0 <= args.priority <= 99:
         raise UsageError(f"--priority {args.priority}: must be in [0, 99]")
     run = cmd_realtime if args.realtime else cmd_simulate
+    options.live_view(args)  # refused before the folder is made
     if args.bag:
         return run(args)
     # a bad run is refused before the folder is made
@@ -70,7 +71,8 @@ def cmd_realtime(args: argparse.Namespace) -> int:
         raise UsageError("--realtime starts its own nodes: it cannot --attach")
     summary = run_realtime(config_from_args(args), args.bag, timing=args.timing,
                            priority=args.priority, executor=args.executor,
-                           timeout=args.timeout, compose=args.compose)
+                           timeout=args.timeout, compose=args.compose,
+                           live=options.live_view(args))
     print_json(summary) if args.json else print(fmt.format_realtime(summary))
     return 0
 

@@ -81,6 +81,24 @@ def check_attach(args: argparse.Namespace) -> None:
                          "--backend graph")
 
 
+def live_view(args: argparse.Namespace) -> dict | None:
+    """--live: the live node's parameters (``Rig(live=...)``), None without it; a live view
+    needs the rig's own nodes."""
+    if not getattr(args, "live", False):
+        for option in ("live_port", "live_rate"):
+            if getattr(args, option, None) is not None:
+                raise UsageError(f"--{option.replace('_', '-')}: add --live")
+        return None
+    if args.attach or args.controller == "external":
+        what = f"--attach {args.attach}" if args.attach else "--controller external"
+        raise UsageError(f"--live: {what} runs on nodes started elsewhere; start the live "
+                         "node there (ros2 run sma_nodes live)")
+    live = {"live_port": 8765 if args.live_port is None else args.live_port}
+    if args.live_rate is not None:
+        live["max_rate"] = args.live_rate
+    return live
+
+
 def external_run(args: argparse.Namespace) -> tuple[RunConfig, str, bool]:
     """--controller external: the run's configuration (its controller is the foreign node;
     the PID's defaults stand in), the rig's namespace, whether to start plant and reference."""

@@ -86,6 +86,25 @@ def _timeout(text: str) -> float:
     return seconds
 
 
+def _port(text: str) -> int:
+    """A TCP port, 0-65535 (0: any free one)."""
+    port = int(text)  # a ValueError: argparse's "invalid int value: 'x'"
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port = {port}: must be in [0, 65535]")
+    return port
+
+
+_port.__name__ = "int"
+
+
+def _rate(text: str) -> float:
+    """A rate in Hz, as the live node declares its max_rate: in [0.01, 100000]."""
+    rate = _real(text)
+    if not (math.isfinite(rate) and 0.01 <= rate <= 100000.0):
+        raise argparse.ArgumentTypeError(f"rate = {rate!r}: must be in [0.01, 100000] Hz")
+    return rate
+
+
 def _namespace(text: str) -> str:
     try:
         return topics.check_namespace(text)
@@ -272,6 +291,16 @@ def build_parser() -> argparse.ArgumentParser:
     realtime.add_argument("--priority", type=int, default=0, metavar="1-99",
                           help="SCHED_FIFO priority of the plant's timing thread (needs the "
                           "privilege; default 0: normal scheduling)")
+    live = rig.add_argument_group("live view (docs/rig.md: Live view)")
+    live.add_argument("--live", action="store_true",
+                      help="serve the run over the Foxglove WebSocket protocol while it goes "
+                      "(Foxglove: Open connection -> Foxglove WebSocket -> ws://localhost:8765; "
+                      "layout share/foxglove/sma_rig.json)")
+    live.add_argument("--live-port", type=_port, metavar="PORT",
+                      help="--live: TCP port (default 8765; 0: any free port)")
+    live.add_argument("--live-rate", type=_rate, metavar="HZ",
+                      help="--live: samples per topic and second of the run's time, at most "
+                      "(default 50)")
     rig.set_defaults(handler="cmd_rig", backend="graph")
 
     par = commands.add_parser("params", help="a ROS 2 parameters file that sets plant, "

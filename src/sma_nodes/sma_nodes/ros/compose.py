@@ -29,7 +29,7 @@ class ComposedRig(Rig):
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, startup_timeout: float = 60.0,
                  mode: str = "lockstep", timing: str = "thread", priority: int = 0,
-                 controller: tuple[str, dict] | None = None,
+                 controller: tuple[str, dict] | None = None, live: dict | None = None,
                  **_process_options: object) -> None:
         if executor not in EXECUTORS:
             raise ParameterError("executor", executor, f"must be one of {list(EXECUTORS)}")
@@ -37,7 +37,7 @@ class ComposedRig(Rig):
         self.components: dict[str, RigNode] = {}
         super().__init__(config, executor=executor, timeout=timeout, namespace=namespace,
                          spawn=True, startup_timeout=startup_timeout, mode=mode,
-                         timing=timing, priority=priority, controller=controller)
+                         timing=timing, priority=priority, controller=controller, live=live)
         for node in self.components.values():
             self.client.executor.add_node(node)
 

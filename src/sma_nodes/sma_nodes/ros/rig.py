@@ -57,18 +57,24 @@ class Rig:
     nodes: tuple[str, ...] = NODES  # the node processes it starts (and resets, and watches)
 
     client_executor = "events"  # what the in-process client and recorder spin
+    live: dict | None = None  # the live node's parameters, if it runs (``__init__``)
 
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
                  spawn: bool = True, startup_timeout: float = 60.0,
                  controller: tuple[str, dict] | None = None, mode: str = "lockstep",
-                 timing: str = "thread", priority: int = 0) -> None:
+                 timing: str = "thread", priority: int = 0,
+                 live: dict | None = None) -> None:
         """``executor`` is the rclpy executor the node processes spin (``events`` or
         ``single``). ``spawn=False`` attaches to plant/controller/reference nodes already
         running under ``namespace`` (started with ``ros2 run``) instead of starting them.
         ``controller`` = (node module, its parameters) starts another node of
         ``sma_nodes.nodes`` in the PID controller's place (renamed ``controller``; e.g. the
         ``exciter`` of ``sma-rig excite``); the rig then sets no gains.
+
+        ``live`` (the live node's parameters, e.g. ``{"live_port": 8765}``) starts the
+        ``live`` node beside them (``nodes.live``: the run over the Foxglove WebSocket
+        protocol); every run waits until it reads the rig's topics, and resets it.
 
         ``timeout`` bounds every wait on a peer once the nodes are up; spawned processes get
         ``startup_timeout`` to come up first (imports and the kernel's first compilation take
@@ -116,9 +122,16 @@ class Rig:
                 parameters["controller"] = controller[1]
             if mode == "realtime":
                 parameters["plant"].update(timing=timing, priority=priority)
+            if live is not None and not spawn:
+                raise SmaError("a live view starts with the rig's nodes: for nodes started "
+                               "elsewhere, start it there (ros2 run sma_nodes live)")
+            self.live = live
             if spawn:
                 self.start_nodes(parameters, executor,
                                  controller[0] if controller is not None else None)
+                if live is not None:
+                    self._spawn("live", {**live, "executor": executor,
+                                         "stamp": "step" if mode == "lockstep" else "receipt"})
             self.client = self.make_client()
         except BaseException as error:
             self.__exit__(type(error), error, None)
@@ -227,6 +240,8 @@ PEERS = {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
          "controller": ({topics.CURRENT: 2},
                         {topics.REFERENCE: 1, topics.CONTRACTION: 1, "clock": 1}),
          "reference": ({topics.REFERENCE: 2}, {"clock": 1})}
+# the live node (``Rig(live=...)``): it reads every signal (and /clock in lockstep)
+LIVE_PEERS = {"live": ({}, {**dict.fromkeys(topics.SIGNALS, 1), "clock": 1})}
 
 
 def sees_peers(status: dict | None, need: tuple[dict, dict]) -> bool:
@@ -283,13 +298,15 @@ class RigClient:
         self.executor = make_executor(rig.client_executor, rig.context)
         self.status: dict[str, dict] = {}
         self.wake = Future()
-        for name in rig.nodes:
+        for name in (*rig.nodes, *(["live"] if rig.live is not None else [])):
             self.node.create_subscription(
                 String, f"{name}/status", lambda message, name=name: self.on_status(name, message),
                 STATUS_QOS)
         self.services = {(name, verb): self.node.create_client(Trigger, f"{name}/{verb}")
                          for name in rig.nodes for verb in ("reset", "start")
                          if verb == "reset" or name != "controller"}
+        if rig.live is not None:
+            self.services[("live", "reset")] = self.node.create_client(Trigger, "live/reset")
         self.parameters = AsyncParameterClient(self.node, f"{rig.namespace}/controller")
         self.executor.add_node(self.node)
         self.recorder: RecorderNode | None = None
@@ -389,7 +406,7 @@ class RigClient:
 
     def peers(self) -> dict:
         """Per node: (publishers, subscriptions) -> the endpoint count each must see."""
-        return PEERS
+        return {**PEERS, **(LIVE_PEERS if self.rig.live is not None else {})}
 
     def connected(self) -> bool:
         """Every node (and the recorder) sees every peer it needs, from its own side, and
@@ -505,6 +522,8 @@ class RigClient:
             self.set_controller(params)
         for name in ("controller", "reference", "plant"):
             self.call(name, "reset")
+        if self.rig.live is not None:  # the view starts again at step 0
+            self.call("live", "reset")
 
     def run(self, params: ControllerParams, bag: str | Path | None) -> RunResult:
         scratch = None

@@ -23,22 +23,23 @@ def make_rig(config: RunConfig, compose: bool = False, **options) -> Rig:
 
 def run_graph(config: RunConfig, bag: str | Path | None = None, executor: str = "events",
               timeout: float = 10.0, attach: str | None = None,
-              compose: bool = False) -> RunResult:
+              compose: bool = False, live: dict | None = None) -> RunResult:
     """One run through the ROS graph, recorded to ``bag`` if given: on three node processes
     started for it, on the nodes already running under the namespace ``attach``, or
-    (``compose``) on the nodes built in this process."""
+    (``compose``) on the nodes built in this process; ``live``: with the live view (the live
+    node's parameters, ``Rig``)."""
     if bag is not None:
         check_new_folder(bag, "bag")  # before any node starts
     with make_rig(config, compose, executor=executor, timeout=timeout, namespace=attach,
-                  spawn=attach is None) as rig:
+                  spawn=attach is None, live=live) as rig:
         return rig.run(bag=bag)
 
 
 def run_realtime(config: RunConfig, bag: str | Path, timing: str = "thread",
                  priority: int = 0, executor: str = "events", timeout: float = 10.0,
-                 compose: bool = False) -> dict:
+                 compose: bool = False, live: dict | None = None) -> dict:
     """One realtime run of ``config``'s reference (nodes on the wall clock, the plant paced by
     ``timing``), recorded to ``bag``: the plant's period statistics."""
     with make_rig(config, compose, executor=executor, timeout=timeout, mode="realtime",
-                  timing=timing, priority=priority) as rig:
+                  timing=timing, priority=priority, live=live) as rig:
         return rig.run_realtime(bag=bag)
