@@ -14,12 +14,12 @@ from commands import one_line_error, run, sma_rig
 from conftest import REPO
 from foxglove_client import try_connect
 from processes import Command, wait_for
-
-pytest.importorskip("rclpy")
-pytest.importorskip("foxglove")
 from rosbags.typesys import Stores, get_typestore
 
 from sma_nodes.bags.reader import read_bag
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("foxglove")
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 RATE = 50.0  # --live-rate of the run below (the default)
@@ -33,7 +33,8 @@ def free_port() -> int:
 
 def layout_topics() -> set[str]:
     """The topics the shipped Foxglove layout plots."""
-    panels = json.loads((REPO / "src/sma_nodes/share/foxglove/sma_rig.json").read_text())["configById"]
+    shipped = REPO / "src/sma_nodes/share/foxglove/sma_rig.json"
+    panels = json.loads(shipped.read_text())["configById"]
     paths = [p["value"] for panel in panels.values() for p in panel.get("paths", [])]
     return {path.rsplit(".", 1)[0] for path in paths}
 
@@ -108,3 +109,70 @@ def test_bad_live_options_are_refused_with_one_line(tmp_path, args, message):
     result = sma_rig("rig", "--cycles", "1", "--bag", str(tmp_path / "bag"), *args, ok=False)
     one_line_error(result, message)
     assert not (tmp_path / "bag").exists()
+
+
+def test_bad_live_port_of_a_rig_is_refused_before_any_node_starts(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = sma_rig("rig", "--cycles", "1", "--live", "--live-port", str(port),
+                         "--bag", str(tmp_path / "bag"), ok=False, timeout=120)
+    one_line_error(result, f"live_port = {port}: cannot serve")
+    assert not (tmp_path / "bag").exists()
+
+
+def test_the_live_node_forwards_a_lockstep_stream_at_its_steps_times(ros, start_node):
+    """``ros2 run sma_nodes live`` beside a rig: fed by a plain rclpy publisher of /clock and
+    the four signals (reliable, keep-all, as the rig's), 200 steps of 1 ms; at 50 Hz it
+    forwards every 20th step, each value at its tick's time; and a /diagnostics message."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from ros_harness import spin_until
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    context, executor = ros
+    port = free_port()
+    live = start_node("live", {"live_port": port}, namespace="/lv")
+    client = wait_for(lambda: try_connect(port), 120, "the live node's server")
+    node = rclpy.create_node("feeder", namespace="/lv", context=context)
+    executor.add_node(node)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    clock = node.create_publisher(Clock, "/clock", qos)
+    names = ("reference", "contraction", "current", "temperature")
+    signals = {name: node.create_publisher(Float64, name, qos) for name in names}
+    diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+    everyone = [clock, *signals.values(), diagnostics]
+    spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in everyone),
+               120, "the live node's subscriptions")
+    wait_for(lambda: (client.poll(0.1), client.channel_of("/diagnostics"))[1], 30,
+             "the advertisements")
+    client.subscribe("/contraction", "/temperature", "/diagnostics")
+    value = {name: [100 * i + 0.5 * k for k in range(200)] for i, name in enumerate(names)}
+    for k in range(200):
+        message = Clock()
+        message.clock.nanosec = k * 1_000_000
+        clock.publish(message)
+        for name in names:
+            signals[name].publish(Float64(data=value[name][k]))
+    report = DiagnosticArray(status=[DiagnosticStatus(level=b"\x01", name="wire")])
+    diagnostics.publish(report)
+
+    def all_arrived() -> bool:
+        client.poll(0.1)
+        return (len(client.received("/contraction")) >= 10
+                and len(client.received("/temperature")) >= 10
+                and client.received("/diagnostics"))
+
+    wait_for(all_arrived, 60, "the forwarded samples")
+    for name in ("contraction", "temperature"):
+        decoded = [(t, TYPESTORE.deserialize_cdr(p, "std_msgs/msg/Float64").data)
+                   for t, p in client.received(f"/{name}")]
+        assert decoded == [(k * 1_000_000, value[name][k]) for k in range(0, 200, 20)], name
+    (_t, payload), = client.received("/diagnostics")
+    status = TYPESTORE.deserialize_cdr(payload, "diagnostic_msgs/msg/DiagnosticArray").status
+    assert [(s.name, s.level) for s in status] == [("wire", 1)]
+    client.close()
+    node.destroy_node()
+    assert live.stop() == 130  # SIGINT, as every node

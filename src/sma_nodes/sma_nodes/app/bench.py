@@ -155,6 +155,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
     figures.update(_cluster_figures(cost, default_workers(), log))
     figures.update(_bag_figures(log))
     figures.update(_graph_figures(log))
+    figures.update(_live_figures(log))
     figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
     if not quick:
 
@@ -244,6 +245,30 @@ def _graph_figures(log) -> dict:
         f"processes, {figures['pingpong_round_trips_per_s_composed']:.0f} in one; the process "
         f"rig runs at {figures['graph_events_to_pingpong']:.2f}x the cross-process rate")
     return figures
+
+
+def _live_figures(log, pairs: int = 3) -> dict:
+    """The lockstep slowdown of the live view (``Rig(live=...)``, no viewer connected): wall
+    time of the run of ``sma-rig rig --frequency 0.25 --cycles 2`` (4,400 steps) without and
+    with it, in alternating pairs on fresh rigs; the ratio of the medians."""
+    config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346))
+    walls: dict[str, list[float]] = {"without": [], "with": []}
+    cpu = []
+    for _ in range(pairs):
+        for key, live in (("without", None), ("with", {"port": 0})):
+            with Rig(config, timeout=60.0, live=live) as rig:
+                before = _cpu_seconds(rig)
+                result = rig.run()
+                if live:
+                    cpu.append((_cpu_seconds(rig)["live"] - before["live"]) / result.steps)
+            walls[key].append(result.wall_time_s)
+    median = {key: sorted(times)[len(times) // 2] for key, times in walls.items()}
+    ratio = median["with"] / median["without"]
+    log(f"live view: lockstep run {median['without']:.2f} s without, {median['with']:.2f} s "
+        f"with (x{ratio:.3f}; the live node {sorted(cpu)[len(cpu) // 2] * 1e6:.0f} us CPU a "
+        "step)")
+    return {"live_wall_s_without": walls["without"], "live_wall_s_with": walls["with"],
+            "live_slowdown": ratio, "live_cpu_us_per_step": sorted(cpu)[len(cpu) // 2] * 1e6}
 
 
 def _cpu_seconds(rig) -> dict[str, float]:

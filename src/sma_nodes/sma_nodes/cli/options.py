@@ -82,8 +82,8 @@ def check_attach(args: argparse.Namespace) -> None:
 
 
 def live_view(args: argparse.Namespace) -> dict | None:
-    """--live: the live node's parameters (``Rig(live=...)``), None without it; a live view
-    needs the rig's own nodes."""
+    """--live: the live view's settings (``Rig(live=...)``), None without it; a live view is
+    served by the rig's own recorder."""
     if not getattr(args, "live", False):
         for option in ("live_port", "live_rate"):
             if getattr(args, option, None) is not None:
@@ -93,9 +93,9 @@ def live_view(args: argparse.Namespace) -> dict | None:
         what = f"--attach {args.attach}" if args.attach else "--controller external"
         raise UsageError(f"--live: {what} runs on nodes started elsewhere; start the live "
                          "node there (ros2 run sma_nodes live)")
-    live = {"live_port": 8765 if args.live_port is None else args.live_port}
+    live = {"port": 8765 if args.live_port is None else args.live_port}
     if args.live_rate is not None:
-        live["max_rate"] = args.live_rate
+        live["rate"] = args.live_rate
     return live
 
 

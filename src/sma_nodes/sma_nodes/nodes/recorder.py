@@ -29,6 +29,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from sma_nodes import topics
+from sma_nodes.bags.live import LiveView
 from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import RunConfig
 from sma_nodes.core import controllers as registry
@@ -58,6 +59,7 @@ class RecorderNode(RigNode):
         if not self.param("path"):
             raise ValueError("recorder: parameter 'path' (the bag folder) is required")
         self.keep = keep
+        self.live: LiveView | None = None  # a live view fed what is written (sma-rig --live)
         self.writer: BagWriter | None = None
         self.record = self.given_record()
         self.learning: dict | None = None
@@ -233,6 +235,8 @@ class RecorderNode(RigNode):
             self.error = self.error or f"{self.writer.file_path}: {error.strerror or error}"
             self.fail(error)
             return
+        if self.live is not None and key != topics.CLOCK:
+            self.live.write(key, t_ns, raw)
         if self.keep:
             self.values[key].append(t_ns if key == topics.CLOCK
                                     else float64_of(raw))

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -28,6 +29,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sma_nodes import lifetime, topics
+from sma_nodes.bags.live import LiveView
 from sma_nodes.bags.writer import BagWriter
 from sma_nodes.core import ControllerParams, CostAccumulator, RunConfig, RunResult, Trajectory
 from sma_nodes.core.response import step_response
@@ -57,7 +59,7 @@ class Rig:
     nodes: tuple[str, ...] = NODES  # the node processes it starts (and resets, and watches)
 
     client_executor = "events"  # what the in-process client and recorder spin
-    live: dict | None = None  # the live node's parameters, if it runs (``__init__``)
+    live: LiveView | None = None  # the live view, if the rig serves one (``__init__``)
 
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
@@ -72,9 +74,9 @@ class Rig:
         ``sma_nodes.nodes`` in the PID controller's place (renamed ``controller``; e.g. the
         ``exciter`` of ``sma-rig excite``); the rig then sets no gains.
 
-        ``live`` (the live node's parameters, e.g. ``{"live_port": 8765}``) starts the
-        ``live`` node beside them (``nodes.live``: the run over the Foxglove WebSocket
-        protocol); every run waits until it reads the rig's topics, and resets it.
+        ``live`` (``{"port": 8765, "rate": 50.0}``, ``bags.live.LiveView``'s arguments)
+        serves every run over the Foxglove WebSocket protocol while it goes, from the
+        recorder (which reads every sample anyway: no reader more on the rig's topics).
 
         ``timeout`` bounds every wait on a peer once the nodes are up; spawned processes get
         ``startup_timeout`` to come up first (imports and the kernel's first compilation take
@@ -122,16 +124,11 @@ class Rig:
                 parameters["controller"] = controller[1]
             if mode == "realtime":
                 parameters["plant"].update(timing=timing, priority=priority)
-            if live is not None and not spawn:
-                raise SmaError("a live view starts with the rig's nodes: for nodes started "
-                               "elsewhere, start it there (ros2 run sma_nodes live)")
-            self.live = live
+            if live is not None:  # first: a port that is taken fails before any node starts
+                self.live = LiveView(**live)
             if spawn:
                 self.start_nodes(parameters, executor,
                                  controller[0] if controller is not None else None)
-                if live is not None:
-                    self._spawn("live", {**live, "executor": executor,
-                                         "stamp": "step" if mode == "lockstep" else "receipt"})
             self.client = self.make_client()
         except BaseException as error:
             self.__exit__(type(error), error, None)
@@ -211,6 +208,8 @@ class Rig:
                     process.wait()
             if self.lifeline is not None:
                 self.lifeline.close()
+            if self.live is not None:
+                self.live.close()
             if self.client is not None:
                 self.client.destroy()
                 self.client = None
@@ -240,8 +239,6 @@ PEERS = {"plant": ({topics.CONTRACTION: 2, topics.TEMPERATURE: 1, "clock": 3},
          "controller": ({topics.CURRENT: 2},
                         {topics.REFERENCE: 1, topics.CONTRACTION: 1, "clock": 1}),
          "reference": ({topics.REFERENCE: 2}, {"clock": 1})}
-# the live node (``Rig(live=...)``): it reads every signal (and /clock in lockstep)
-LIVE_PEERS = {"live": ({}, {**dict.fromkeys(topics.SIGNALS, 1), "clock": 1})}
 
 
 def sees_peers(status: dict | None, need: tuple[dict, dict]) -> bool:
@@ -298,15 +295,17 @@ class RigClient:
         self.executor = make_executor(rig.client_executor, rig.context)
         self.status: dict[str, dict] = {}
         self.wake = Future()
-        for name in (*rig.nodes, *(["live"] if rig.live is not None else [])):
+        for name in rig.nodes:
             self.node.create_subscription(
                 String, f"{name}/status", lambda message, name=name: self.on_status(name, message),
                 STATUS_QOS)
         self.services = {(name, verb): self.node.create_client(Trigger, f"{name}/{verb}")
                          for name in rig.nodes for verb in ("reset", "start")
                          if verb == "reset" or name != "controller"}
-        if rig.live is not None:
-            self.services[("live", "reset")] = self.node.create_client(Trigger, "live/reset")
+        if rig.live is not None:  # /diagnostics, if anything publishes it
+            self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                          rig.live.write_diagnostics, 10, raw=True)
+            self.node.get_logger().info(f"live view on {rig.live.url} (Foxglove WebSocket)")
         self.parameters = AsyncParameterClient(self.node, f"{rig.namespace}/controller")
         self.executor.add_node(self.node)
         self.recorder: RecorderNode | None = None
@@ -406,7 +405,7 @@ class RigClient:
 
     def peers(self) -> dict:
         """Per node: (publishers, subscriptions) -> the endpoint count each must see."""
-        return {**PEERS, **(LIVE_PEERS if self.rig.live is not None else {})}
+        return PEERS
 
     def connected(self) -> bool:
         """Every node (and the recorder) sees every peer it needs, from its own side, and
@@ -462,6 +461,7 @@ class RigClient:
             self.executor.add_node(self.recorder)
         else:
             self.recorder.begin(str(bag), self.describe(params))
+        self.recorder.live = self.rig.live
         return self.recorder.writer
 
     def end_recording(self, finished_ok: bool) -> None:
@@ -523,7 +523,7 @@ class RigClient:
         for name in ("controller", "reference", "plant"):
             self.call(name, "reset")
         if self.rig.live is not None:  # the view starts again at step 0
-            self.call("live", "reset")
+            self.rig.live.reset()
 
     def run(self, params: ControllerParams, bag: str | Path | None) -> RunResult:
         scratch = None
