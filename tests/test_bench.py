@@ -15,7 +15,8 @@ def test_bench_quick_reports_the_figures(domain):  # minutes on a loaded machine
                 "mcap_write_msgs_per_s", "mcap_read_msgs_per_s", "pool_runs_per_s",
                 "cluster_runs_per_s", "plain_python_steps_per_s",
                 "graph_steps_per_s_composed", "pingpong_round_trips_per_s",
-                "pingpong_round_trips_per_s_composed", "graph_events_to_pingpong"):
+                "pingpong_round_trips_per_s_composed", "graph_events_to_pingpong",
+                "live_slowdown"):
         assert figures[key] > 0, key
     for key in ("realtime_1khz", "realtime_1khz_timer", "realtime_1khz_composed"):
         realtime = figures[key]

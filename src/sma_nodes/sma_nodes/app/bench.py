@@ -155,7 +155,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
     figures.update(_cluster_figures(cost, default_workers(), log))
     figures.update(_bag_figures(log))
     figures.update(_graph_figures(log))
-    figures.update(_live_figures(log))
+    figures.update(_live_figures(log, pairs=1 if quick else 5))
     figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
     if not quick:
 
@@ -247,28 +247,32 @@ def _graph_figures(log) -> dict:
     return figures
 
 
-def _live_figures(log, pairs: int = 3) -> dict:
+def _live_figures(log, pairs: int = 5) -> dict:
     """The lockstep slowdown of the live view (``Rig(live=...)``, no viewer connected): wall
     time of the run of ``sma-rig rig --frequency 0.25 --cycles 2`` (4,400 steps) without and
-    with it, in alternating pairs on fresh rigs; the ratio of the medians."""
+    with it, in alternating pairs on fresh rigs; the ratio of the medians, and the CPU time a
+    step of the runner's process (client, recorder and the view), median of each side."""
     config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346))
     walls: dict[str, list[float]] = {"without": [], "with": []}
-    cpu = []
+    cpu: dict[str, list[float]] = {"without": [], "with": []}
     for _ in range(pairs):
         for key, live in (("without", None), ("with", {"port": 0})):
             with Rig(config, timeout=60.0, live=live) as rig:
-                before = _cpu_seconds(rig)
+                before = time.process_time()
                 result = rig.run()
-                if live:
-                    cpu.append((_cpu_seconds(rig)["live"] - before["live"]) / result.steps)
+                cpu[key].append((time.process_time() - before) / result.steps * 1e6)
             walls[key].append(result.wall_time_s)
-    median = {key: sorted(times)[len(times) // 2] for key, times in walls.items()}
-    ratio = median["with"] / median["without"]
-    log(f"live view: lockstep run {median['without']:.2f} s without, {median['with']:.2f} s "
-        f"with (x{ratio:.3f}; the live node {sorted(cpu)[len(cpu) // 2] * 1e6:.0f} us CPU a "
-        "step)")
+
+    def median(values: list[float]) -> float:
+        return sorted(values)[len(values) // 2]
+
+    ratio = median(walls["with"]) / median(walls["without"])
+    log(f"live view: lockstep run {median(walls['without']):.2f} s without, "
+        f"{median(walls['with']):.2f} s with (x{ratio:.3f}); runner CPU a step "
+        f"{median(cpu['without']):.0f} / {median(cpu['with']):.0f} us")
     return {"live_wall_s_without": walls["without"], "live_wall_s_with": walls["with"],
-            "live_slowdown": ratio, "live_cpu_us_per_step": sorted(cpu)[len(cpu) // 2] * 1e6}
+            "live_slowdown": ratio, "live_runner_cpu_us_per_step_without": median(cpu["without"]),
+            "live_runner_cpu_us_per_step_with": median(cpu["with"])}
 
 
 def _cpu_seconds(rig) -> dict[str, float]:
