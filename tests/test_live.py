@@ -103,7 +103,6 @@ def test_a_live_view_on_a_taken_port_ends_with_one_line(domain):
     (["--live-port", "9000"], "--live-port: add --live"),
     (["--live", "--live-port", "70000"], "must be in [0, 65535]"),
     (["--live", "--live-rate", "0"], "must be in [0.01, 100000] Hz"),
-    (["--live", "--attach", "/rig1"], "--live: --attach /rig1"),
 ])
 def test_bad_live_options_are_refused_with_one_line(tmp_path, args, message):
     result = sma_rig("rig", "--cycles", "1", "--bag", str(tmp_path / "bag"), *args, ok=False)

@@ -233,13 +233,14 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
 
 def external_run_job(config: RunConfig, namespace: str, spawn: bool = True,
                      bag: str | None = None, csv: str | None = None, executor: str = "events",
-                     timeout: float = 10.0, force: bool = False) -> dict:
+                     timeout: float = 10.0, force: bool = False,
+                     live: dict | None = None) -> dict:
     """One run of a foreign controller node under ``namespace`` (``sma_nodes.ros.external``):
     the summary of every run, with the controller's name, latency and contract check."""
     if csv:
         check_new_file(csv, "--csv", force)  # before any node starts
     result = run_external(config, namespace, bag=bag, executor=executor, timeout=timeout,
-                          spawn=spawn)
+                          spawn=spawn, live=live)
     if csv:
         sink = CsvSink(Path(csv), force)
         sink(result.trajectory)

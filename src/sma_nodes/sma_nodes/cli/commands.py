@@ -35,7 +35,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                              "it cannot be composed")
         config, namespace, spawn = external_run(args)
         summary = jobs.external_run_job(config, namespace, spawn, args.bag, args.csv,
-                                        args.executor, args.timeout, args.force)
+                                        args.executor, args.timeout, args.force,
+                                        live=options.live_view(args))
     else:
         summary = jobs.run_job(config_from_args(args), args.backend, args.bag, args.csv,
                                args.executor, args.timeout, args.attach, force=args.force,

@@ -82,17 +82,13 @@ def check_attach(args: argparse.Namespace) -> None:
 
 
 def live_view(args: argparse.Namespace) -> dict | None:
-    """--live: the live view's settings (``Rig(live=...)``), None without it; a live view is
-    served by the rig's own recorder."""
+    """--live: the live view's settings (``Rig(live=...)``), None without it (the rig's own
+    recorder serves it: any rig, attached or with a foreign controller, too)."""
     if not getattr(args, "live", False):
         for option in ("live_port", "live_rate"):
             if getattr(args, option, None) is not None:
                 raise UsageError(f"--{option.replace('_', '-')}: add --live")
         return None
-    if args.attach or args.controller == "external":
-        what = f"--attach {args.attach}" if args.attach else "--controller external"
-        raise UsageError(f"--live: {what} runs on nodes started elsewhere; start the live "
-                         "node there (ros2 run sma_nodes live)")
     live = {"port": 8765 if args.live_port is None else args.live_port}
     if args.live_rate is not None:
         live["rate"] = args.live_rate

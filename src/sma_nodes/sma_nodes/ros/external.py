@@ -545,9 +545,11 @@ class ExternalCost:
 
 def run_external(config: RunConfig, namespace: str = DEFAULT_NAMESPACE,
                  bag: str | Path | None = None, executor: str = "events",
-                 timeout: float = 10.0, spawn: bool = True) -> ExternalRunResult:
+                 timeout: float = 10.0, spawn: bool = True,
+                 live: dict | None = None) -> ExternalRunResult:
     """One run of the foreign controller under ``namespace``, with plant and reference started
-    for it (or already running there: ``spawn=False``), recorded to ``bag`` if given."""
+    for it (or already running there: ``spawn=False``), recorded to ``bag`` if given, served
+    live if ``live`` (``Rig``)."""
     with ExternalRig(config, namespace, executor=executor, timeout=timeout,
-                     spawn=spawn) as rig:
+                     spawn=spawn, live=live) as rig:
         return rig.run(bag=bag)
