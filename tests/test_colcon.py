@@ -12,7 +12,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 EXECUTABLES = ("plant", "controller", "reference", "recorder", "replay", "optimiser", "exciter",
-               "sma-rig")
+               "live", "sma-rig")
 
 
 @pytest.fixture(scope="module")
