@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import time
 
-import foxglove
-
 from sma_nodes import topics
 from sma_nodes.errors import ParameterError
 
@@ -27,7 +25,7 @@ DEFAULT_RATE_HZ = 50.0
 HOST = "127.0.0.1"
 
 
-def _schema(name: str) -> foxglove.Schema:
+def _schema(foxglove, name: str):
     text = (topics.DIAGNOSTICS_DEFINITION if name == topics.DIAGNOSTIC_ARRAY
             else topics.MSG_DEFINITIONS[name])
     return foxglove.Schema(name=name, encoding="ros2msg", data=text.encode())
@@ -39,6 +37,8 @@ class LiveView:
 
     def __init__(self, port: int = DEFAULT_PORT, rate: float = DEFAULT_RATE_HZ,
                  host: str = HOST) -> None:
+        import foxglove  # deferred (~30 ms): only a rig or node that serves a view loads it
+
         self.rate = float(rate)
         self.context = foxglove.Context()  # its own: channels and server of this view only
         try:
@@ -48,11 +48,11 @@ class LiveView:
             raise ParameterError("live_port", port,
                                  f"cannot serve on {host}:{port} ({error})") from None
         self.host, self.port = host, self.server.port
-        self.channels = {key: foxglove.Channel("/" + key, schema=_schema(kind),
+        self.channels = {key: foxglove.Channel("/" + key, schema=_schema(foxglove, kind),
                                                message_encoding="cdr", context=self.context)
                          for key, kind in topics.SIGNALS.items()}
         self.diagnostics = foxglove.Channel(topics.DIAGNOSTICS, message_encoding="cdr",
-                                            schema=_schema(topics.DIAGNOSTIC_ARRAY),
+                                            schema=_schema(foxglove, topics.DIAGNOSTIC_ARRAY),
                                             context=self.context)
         self.forwarded = dict.fromkeys(topics.SIGNALS, 0)
         self.slots: dict[str, int | None] = dict.fromkeys(topics.SIGNALS)
