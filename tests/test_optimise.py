@@ -180,7 +180,13 @@ def test_study_meets_the_bar_and_cross_evaluates(tmp_path):
     for name in ("fig_6_22_j3_cross_evaluation.png", "fig_6_5_run.png",
                  "fig_6_14_input_output_map.png", "fig_6_3_cost_landscape.png"):
         assert (tmp_path / name).stat().st_size > 5000
-    assert json.loads((tmp_path / "study.json").read_text())["rows"][0]["meets_bar"]
+    rows = json.loads((tmp_path / "study.json").read_text())["rows"]
+    assert rows[0]["meets_bar"]
+    # each row's optimum has its step response: that of an independent run of its gains
+    again = simulate(study.rows[0].row.config(2, study_scheme(), study.rows[0].gains),
+                     response=True).response
+    assert rows[0]["response"]["worst"] == again["worst"]
+    assert f"{again['worst']['overshoot_pct']:.1f} %" in report.read_text()
 
 
 def test_study_with_a_global_method_states_it(tmp_path):

@@ -99,18 +99,29 @@ def write_report(study: StudyResult, out: Path, cycles: int = 5) -> Path:
     return out / "report.md"
 
 
+def _response_cell(response: dict | None) -> str:
+    """The worst response's overshoot and settling time, as a table cell."""
+    if not response or not response["responses"]:
+        return "-"
+    worst = response["worst"]
+    settling = worst["settling_s"]
+    return (f"{worst['overshoot_pct']:.1f} %, "
+            + ("not settled" if settling is None else f"{settling:.2f} s"))
+
+
 def _cost_section(plt, study: StudyResult, name: str, cost: str, out: Path) -> list[str]:
     pid = name == "pid"
     lines = [f"## {name}: {TITLES[cost]}", ""]
+    steps = " overshoot, settling (worst response) |"
     if pid:
         lines += ["| frequency | thesis Kp, Ki, Kd | thesis e_n (printed) | thesis gains, this "
                   "model | study Kp, Ki, Kd | study e_n | bar | beats printed (at its precision) | "
-                  "agreement |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "agreement |" + steps,
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     else:
         lines += ["| frequency | thesis PID gains, this model | study parameters | study e_n | "
-                  "agreement |",
-                  "| --- | --- | --- | --- | --- |"]
+                  "agreement |" + steps,
+                  "| --- | --- | --- | --- | --- | --- |"]
     for r in study.rows_of(name, cost):
         if pid:
             t, g = r.row.thesis_gains, r.params
@@ -119,10 +130,11 @@ def _cost_section(plt, study: StudyResult, name: str, cost: str, out: Path) -> l
                 f"{r.row.thesis_printed_text} | {r.thesis_on_model:.6g} | {g.kp:.4f}, "
                 f"{g.ki:.4f}, {g.kd:.4f} | {r.normalized:.6g} | "
                 f"{'yes' if r.meets_bar else 'NO'} | {'yes' if r.beats_printed else 'no'} | "
-                f"{r.agreement} |")
+                f"{r.agreement} | {_response_cell(r.response)} |")
         else:
             lines.append(f"| {_label(r.row.frequency)} | {r.thesis_on_model:.6g} | "
-                         f"{_params(r.params)} | {r.normalized:.6g} | {r.agreement} |")
+                         f"{_params(r.params)} | {r.normalized:.6g} | {r.agreement} | "
+                         f"{_response_cell(r.response)} |")
     frequencies = study.frequencies[cost]
     lines += ["", f"Cross-evaluation (e_n of each optimal controller at each frequency) "
               f"and bandwidth at e* = {study.e_star[cost]:g}:", "",
@@ -175,7 +187,8 @@ def study_json(study: StudyResult) -> dict:
                   "parameters": r.params.as_dict(),
                   "normalized": r.normalized, "evaluations": r.evaluations,
                   "meets_bar": r.meets_bar, "beats_printed": r.beats_printed,
-                  "agreement": r.agreement}
+                  "agreement": r.agreement,
+                  "response": {k: v for k, v in (r.response or {}).items() if k != "by_step"}}
                  for r in study.rows],
         "cross": {name: {cost: {"frequencies": study.frequencies[cost], "e_n": m.tolist(),
                                 "bandwidth": study.bandwidth[name][cost]}

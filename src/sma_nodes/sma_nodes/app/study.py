@@ -33,7 +33,7 @@ from sma_nodes.core.optimise import (
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.schedule import Scheme
-from sma_nodes.core.simulate import RunConfig, RunCost, run_cost
+from sma_nodes.core.simulate import RunConfig, RunCost, run_cost, simulate
 from sma_nodes.core.thesis import TABLES, at_most_printed
 from sma_nodes.engine.parallel import RunPool
 
@@ -67,6 +67,7 @@ class RowResult:
     thesis_on_model: float  # the thesis's PID gains on this model
     evaluations: int
     starts: list[StartResult] = field(default_factory=list)
+    response: dict | None = None  # the optimum's step-response metrics (core.response)
 
     @property
     def agreement(self) -> str:
@@ -220,10 +221,11 @@ def run_study(starts: int = 8, seed: int = 1, cycles: int = 5, scheme: Scheme | 
                 searches = found[(spec.name, row)]
                 best = min(searches, key=lambda s: s.cost)
                 params = spec.params.from_vector(best.x)
-                results.append(RowResult(row, params, evaluate((row.cost, params,
-                                                                row.frequency)),
+                optimum = simulate(row.config(cycles, scheme, params, wire, surface),
+                                   response=True)
+                results.append(RowResult(row, params, optimum.costs.value(row.cost, True),
                                          on_model[row], sum(s.evaluations for s in searches),
-                                         searches))
+                                         searches, optimum.response))
         frequencies = {cost: [float(r.frequency) for r in rows
                               if r.cost == cost and r.frequency != "step"] for cost in costs}
         cross: dict[str, dict[str, np.ndarray]] = {}
