@@ -25,6 +25,7 @@ CONTRACTION = "contraction"  # mm, plant -> controller
 TEMPERATURE = "temperature"  # °C, plant
 CLOCK = "/clock"  # sim time, published by the plant in lockstep mode
 FOREIGN_NAMESPACE = "/rig"  # where --controller external looks for a foreign controller node
+DIAGNOSTICS = "/diagnostics"  # every node's health (diagnostic_msgs): absolute, as tools expect
 
 SIGNALS = {REFERENCE: FLOAT64, CURRENT: FLOAT64, CONTRACTION: FLOAT64, TEMPERATURE: FLOAT64}
 RECORDED = {CLOCK: CLOCK_TYPE, **SIGNALS}
@@ -35,6 +36,11 @@ DATA_QOS = {"history": "keep_all", "depth": 1000, "reliability": "reliable",
             "durability": "volatile"}
 STATUS_QOS = {"history": "keep_last", "depth": 1, "reliability": "reliable",
               "durability": "transient_local"}
+# /diagnostics: what diagnostic_updater publishes with (rclcpp/rclpy ``create_publisher(...,
+# "/diagnostics", 1)``: keep-last 1, reliable, volatile), so every aggregator and monitor built
+# for it matches (diagnostic_aggregator subscribes keep-last 1000, system defaults)
+DIAGNOSTICS_QOS = {"history": "keep_last", "depth": 1, "reliability": "reliable",
+                   "durability": "volatile"}
 
 MSG_DEFINITIONS = {
     FLOAT64: "float64 data\n",

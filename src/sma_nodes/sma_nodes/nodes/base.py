@@ -1,7 +1,8 @@
 """What every rig node shares: QoS (built from the one definition in ``topics``), parameters
 declared with descriptors and validated by the core's dataclasses, a JSON status topic that
-reports the node's state and its matched endpoints, and a ``main`` that shuts down cleanly on
-SIGINT and SIGTERM with either executor."""
+reports the node's state and its matched endpoints (the rig's internal protocol), its health on
+``/diagnostics`` for people and tools (``diagnostic_msgs``, about 1 Hz and at every change of
+state), and a ``main`` that shuts down cleanly on SIGINT and SIGTERM with either executor."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -58,6 +60,9 @@ def qos(profile: dict) -> QoSProfile:
 
 DATA_QOS = qos(topics.DATA_QOS)
 STATUS_QOS = qos(topics.STATUS_QOS)
+DIAGNOSTICS_QOS = qos(topics.DIAGNOSTICS_QOS)
+DIAGNOSTICS_PERIOD_S = 1.0  # as diagnostic_updater's default period
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 HOLD_BACK_S = 60.0  # a data sample that cannot be sent for this long ends the node's job
 DELIVER_S = 30.0  # a node that did its job waits this long at most for its last samples' acks
 
@@ -114,8 +119,41 @@ def descriptor_of(spec: Spec, read_only: bool | None = None) -> ParameterDescrip
     return descriptor
 
 
+def diagnostic_text(value: Any) -> str:
+    """A KeyValue's value (a string): numbers as numbers (reals to 6 significant digits),
+    booleans as true/false."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def diagnostic_status(name: str, hardware_id: str, level: bytes, message: str,
+                      values: dict[str, Any]) -> DiagnosticStatus:
+    """One DiagnosticStatus; a figure that is None (not measured yet) is left out."""
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=[KeyValue(key=key, value=diagnostic_text(value))
+                                    for key, value in values.items() if value is not None])
+
+
+def diagnostic_array(node: Node, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
+    """The array to publish, stamped with ``node``'s clock now (sim time under
+    ``use_sim_time``, as every other stamp of the rig)."""
+    array = DiagnosticArray(status=statuses)
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array
+
+
 class RigNode(Node):
-    """A Node with validated parameters, warn-once logging and a status topic."""
+    """A Node with validated parameters, warn-once logging, a status topic and diagnostics.
+
+    Diagnostics: one DiagnosticStatus on ``/diagnostics`` named after the node's fully
+    qualified name (unique in the graph even with several rigs side by side; a node has one
+    status, so no ``: task`` part as diagnostic_updater adds per task), the rig's namespace as
+    hardware id. Its level is ERROR when the node failed, WARN when ``problems`` names any,
+    else OK; the message is ``headline`` and the problems; the figures are ``figures``. It is
+    built on a 1 Hz steady timer and at every ``set_state``, never per step."""
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
@@ -128,10 +166,15 @@ class RigNode(Node):
         self.extra: dict[str, Any] = {}  # e.g. the finished run's steps: in every status
         self.stopping: rclpy.task.Future | None = None  # completed by SIGINT/SIGTERM (_main)
         self.last_endpoints: dict | None = None  # the endpoints of the last status
+        self.held_back = 0  # data writes held back by a subscriber a whole history behind
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                     DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._check_parameters)
-        self._wake = self.create_timer(0.25, self._tick,
-                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wake = self.create_timer(0.25, self._tick, clock=steady)
+        self._diagnose = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                                           clock=steady)
 
     # -- parameters
 
@@ -237,6 +280,7 @@ class RigNode(Node):
                     raise
             if held is None:
                 held = time.monotonic()
+                self.held_back += 1
                 self.warn_once("held back", f"{publisher.topic_name}: a subscriber is a whole "
                                "history behind; publishing is held back until it catches up")
             if self.stopping is not None and self.stopping.done():
@@ -279,6 +323,7 @@ class RigNode(Node):
         change still reads it complete from the next one."""
         self.state, self.detail, self.extra = state, detail, extra
         self.publish_status()
+        self.publish_diagnostics()
 
     def endpoints(self) -> dict[str, dict]:
         """This node's rig endpoints as its status reports them: per topic, the matched count of
@@ -286,7 +331,8 @@ class RigNode(Node):
         (``subscriptions``), how many subscriptions it has (``reads``: two on /clock with
         ``use_sim_time``, whose TimeSource subscribes too) and, per publisher, the readers it
         has matched per node (``readers``, see ``matched_readers``)."""
-        data = [p for p in self.publishers if p is not self.status_pub
+        data = [p for p in self.publishers
+                if p is not self.status_pub and p is not self.diagnostics_pub
                 and not p.topic_name.startswith(("/rosout", "/parameter_events"))]
         subs = rig_subscriptions(self)
         reads = reads_of(self)
@@ -334,9 +380,44 @@ class RigNode(Node):
             {"node": self.get_fully_qualified_name(), "state": self.state,
              "detail": self.detail, **self.last_endpoints, **self.extra, **extra})))
 
+    # -- diagnostics
+
+    def headline(self) -> str:
+        """The first words of the diagnostic message: the state and its detail."""
+        return f"{self.state}: {self.detail}" if self.detail else self.state
+
+    def problems(self) -> list[str]:
+        """What makes the status WARN, each in words ("3 currents clamped to the limits");
+        subclasses add theirs to these."""
+        if self.held_back:
+            return [f"{self.held_back} writes held back by a subscriber a whole history behind"]
+        return []
+
+    def figures(self) -> dict[str, Any]:
+        """The diagnostic key-values (None: not measured yet, left out); subclasses add
+        theirs to these."""
+        return {"state": self.state, "detail": self.detail, "held back writes": self.held_back}
+
+    def failing(self) -> bool:
+        """Whether the status is ERROR: the node failed (its state says so)."""
+        return self.state == "failed"
+
+    def diagnosis(self) -> DiagnosticStatus:
+        """This node's DiagnosticStatus now."""
+        problems = self.problems()
+        level = ERROR if self.failing() else WARN if problems else OK
+        return diagnostic_status(self.get_fully_qualified_name(), self.get_namespace(), level,
+                                 "; ".join([self.headline(), *problems]), self.figures())
+
+    def publish_diagnostics(self) -> None:
+        if getattr(self, "_destroyed", False) or not self.context.ok():
+            return
+        self.diagnostics_pub.publish(diagnostic_array(self, [self.diagnosis()]))
+
     def destroy_node(self) -> None:
         self._destroyed = True
         self.destroy_timer(self._wake)
+        self.destroy_timer(self._diagnose)
         super().destroy_node()
 
     def _tick(self) -> None:

@@ -62,7 +62,9 @@ class ControllerNode(RigNode):
         if self.mode == "lockstep":
             self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
-        self.samples = 0
+        self.samples = 0  # samples answered since the last reset
+        self.replaced = 0  # lockstep: samples with a non-finite input, answered with 0 A
+        self.dropped = 0  # realtime: non-finite inputs ignored
         self.get_logger().info(f"controller ready ({self.mode}): {self.controller.params}")
 
     def validate(self, values: dict) -> None:
@@ -82,7 +84,7 @@ class ControllerNode(RigNode):
         self.references.clear()
         self.contractions.clear()
         self.clock.clear()
-        self.samples = 0
+        self.samples = self.replaced = self.dropped = 0
         self.set_state("idle", "reset")
         response.success = True
         response.message = f"controller reset: {self.controller.params}"
@@ -96,6 +98,26 @@ class ControllerNode(RigNode):
                 "clock": len(self.clock), "reference": len(self.references),
                 "contraction": len(self.contractions)}, **extra}
         super().publish_status(**extra)
+
+    def headline(self) -> str:
+        """It has no running state (it answers whatever comes): its count says it."""
+        state = "ready" if self.state == "idle" else self.state
+        return f"{state}: {self.samples} samples answered since the last reset"
+
+    def problems(self) -> list[str]:
+        problems = super().problems()
+        if self.replaced:
+            problems.append(f"{self.replaced} samples with a non-finite input answered with 0 A")
+        if self.dropped:
+            problems.append(f"{self.dropped} non-finite inputs ignored")
+        return problems
+
+    def figures(self) -> dict:
+        """Mode, plug-in, samples answered, inputs replaced (lockstep) or dropped (realtime)
+        for not being finite."""
+        return {**super().figures(), "mode": self.mode,
+                "controller": self.param("controller"), "answered": self.samples,
+                "replaced inputs": self.replaced, "dropped inputs": self.dropped}
 
     def on_reference(self, raw: bytes) -> None:
         self.receive(self.references, "reference", float64_of(raw))
@@ -114,6 +136,7 @@ class ControllerNode(RigNode):
             self.warn_once(name, f"{name} {value!r} is not finite: answered with 0 A"
                            if self.mode == "lockstep" else f"{name} {value!r} ignored")
             if self.mode != "lockstep":
+                self.dropped += 1
                 return
         queue.append(value)
         self.answer()
@@ -130,6 +153,8 @@ class ControllerNode(RigNode):
             current = 0.0
             if math.isfinite(reference) and math.isfinite(contraction):
                 current = self.controller.step(reference, contraction, t_ns)
+            else:
+                self.replaced += 1
             self.samples += 1
             self.publish_data(self.current_pub, topics.float64_payload(current))
 
@@ -147,6 +172,7 @@ class ControllerNode(RigNode):
         self.contractions.append(contraction)
         # a steady clock: the sample intervals must not jump with the system time
         current = self.controller.step(reference, contraction, time.monotonic_ns())
+        self.samples += 1
         self.publish_data(self.current_pub, topics.float64_payload(current))
 
 

@@ -63,6 +63,9 @@ class PlantNode(RigNode):
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(Trigger, "~/stop", self.on_stop)
         self.run_id = 0
+        self.total = 0  # lockstep: the run's steps
+        self.clamped = 0  # currents outside the limits, clamped (since the last start)
+        self.replaced = 0  # non-finite currents, replaced by 0 A (since the last start)
         self.current = 0.0  # realtime: the last valid current, held
         self.timer = None
         self.thread: threading.Thread | None = None
@@ -88,12 +91,15 @@ class PlantNode(RigNode):
         """NaN/±inf -> 0 A (no heating), below/above the limits -> clamped; warn once per kind."""
         low, high = self.limits.low, self.limits.high
         if not math.isfinite(value):
+            self.replaced += 1
             self.warn_once("nonfinite", f"current {value!r} A is not finite: using 0 A")
             return 0.0
         if value < low:
+            self.clamped += 1
             self.warn_once("low", f"current {value!r} A below {low} A: clamped")
             return low
         if value > high:
+            self.clamped += 1
             self.warn_once("high", f"current {value!r} A above {high} A: clamped")
             return high
         return value
@@ -123,6 +129,7 @@ class PlantNode(RigNode):
         self.scheme = config.scheme_from(values)
         self.run_id += 1
         self.steps = 0
+        self.clamped = self.replaced = 0
         if self.mode == "lockstep":
             self.t_ns, self.rk4 = self.scheme.grid(self.reference)
             self.k = 0
@@ -151,6 +158,62 @@ class PlantNode(RigNode):
         if self.summary is not None and self.state != "running":
             extra = {"realtime": self.summary, **extra}
         super().publish_status(**extra)
+
+    # -- diagnostics
+
+    def headline(self) -> str:
+        realtime = self.mode == "realtime" and self.stats is not None
+        if self.state == "running":
+            if realtime:
+                return f"running run {self.run_id} in real time: step {self.stats.samples}"
+            return f"running run {self.run_id}: step {self.k} of {self.total}"
+        if self.state == "done":
+            steps = self.stats.samples if realtime else self.total
+            return f"done: run {self.run_id}, {steps} steps"
+        return super().headline()
+
+    def problems(self) -> list[str]:
+        problems = super().problems()
+        if self.clamped:
+            problems.append(f"{self.clamped} currents clamped to "
+                            f"[{self.limits.low:g}, {self.limits.high:g}] A")
+        if self.replaced:
+            problems.append(f"{self.replaced} non-finite currents replaced by 0 A")
+        stats = self.stats if self.mode == "realtime" else None
+        if stats is not None and stats.missed:
+            problems.append(f"{stats.missed} deadlines missed")
+        if stats is not None and stats.samples > stats.answered:
+            problems.append(f"{stats.samples - stats.answered} samples not answered before "
+                            "the next step")
+        return problems
+
+    def figures(self) -> dict:
+        """Mode, run, clamped and replaced currents; lockstep: the step it is at (waits on)
+        and the run's steps; realtime: the period statistics (while running the counts, the
+        percentiles once the run is over: they are not computed while it goes)."""
+        figures = {**super().figures(), "mode": self.mode, "run": self.run_id,
+                   "clamped currents": self.clamped,
+                   "non-finite currents (0 A used)": self.replaced}
+        if self.mode == "lockstep":
+            if self.run_id:
+                figures.update({"step": self.k, "steps": self.total})
+            return figures
+        stats, summary = self.stats, self.summary
+        if self.state == "running" and stats is not None:
+            figures.update({"steps": stats.samples, "missed deadlines": stats.missed,
+                            "late steps": stats.late, "answered": stats.answered,
+                            "sim time (s)": stats.sim_ns * 1e-9})
+        elif summary is not None:
+            figures.update({"steps": summary["steps"], "missed deadlines": summary["missed"],
+                            "late steps": summary["late"], "answered": summary["answered"],
+                            "sim time (s)": summary["sim_s"], "wall time (s)": summary["wall_s"],
+                            "drift": summary["drift"],
+                            "period nominal (ms)": summary["period_nominal_ms"]})
+            for name, key in (("period error", "period_error"), ("lateness", "lateness"),
+                              ("answer latency", "answer_latency")):
+                for part in ("p50", "p99", "max"):
+                    figures[f"{name} {part} (ms)"] = summary[key][f"{part}_ms"]
+        return figures
 
     # -- lockstep
 

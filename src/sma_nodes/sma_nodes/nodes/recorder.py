@@ -60,6 +60,7 @@ class RecorderNode(RigNode):
             raise ValueError("recorder: parameter 'path' (the bag folder) is required")
         self.keep = keep
         self.live: LiveView | None = None  # a live view fed what is written (sma-rig --live)
+        self.dropped = 0  # messages that came after their bag was finished
         self.writer: BagWriter | None = None
         self.record = self.given_record()
         self.learning: dict | None = None
@@ -199,6 +200,7 @@ class RecorderNode(RigNode):
 
     def on_message(self, key: str, raw: bytes) -> None:
         if self.writer.closed:  # a late message of a finished run: never in the next bag
+            self.dropped += 1
             self.warn_once("closed", f"a {key} message after the bag was finished: dropped")
             return
         if self.error:
@@ -266,12 +268,46 @@ class RecorderNode(RigNode):
                 return
             self.get_logger().info(f"bag written: {self.writer.folder} "
                                    f"({sum(self.writer.counts.values())} messages)")
+            self.publish_diagnostics()  # a change of state: the bag is finished
 
     def publish_status(self, **extra) -> None:
         if self.destroyed:  # the events executor may still fire a removed node's timer once
             return
         super().publish_status(messages=self.counts, run_record=self.record is not None,
                                **extra)
+
+    def headline(self) -> str:
+        if self.state == "failed":
+            return super().headline()
+        if self.error:
+            return f"recording stopped: {self.error}"
+        written = sum(self.writer.counts.values())
+        if self.writer.closed:
+            return f"bag finished: {self.writer.folder} ({written} messages)"
+        return f"recording {self.writer.folder}: {written} messages"
+
+    def problems(self) -> list[str]:
+        problems = super().problems()
+        if self.dropped:
+            problems.append(f"{self.dropped} messages came after their bag was finished: "
+                            "dropped")
+        return problems
+
+    def failing(self) -> bool:
+        """Failed, or writing stopped (disk full)."""
+        return super().failing() or bool(self.error)
+
+    def figures(self) -> dict:
+        """The bag, the messages written per topic, whether it has its run record, the
+        messages dropped (after their bag was finished) and why writing stopped."""
+        return {**super().figures(), "bag": str(self.writer.folder),
+                **{f"written {key.lstrip('/')}": n for key, n in self.writer.counts.items()},
+                "run record": self.record is not None, "dropped messages": self.dropped,
+                "error": self.error}
+
+    def publish_diagnostics(self) -> None:
+        if not self.destroyed:  # (as publish_status)
+            super().publish_diagnostics()
 
     def on_stop(self, _request, response):
         self.close()

@@ -34,6 +34,7 @@ class ReferenceNode(RigNode):
         self.rebuild()
         self.pub = self.create_publisher(Float64, topics.REFERENCE, DATA_QOS)
         self.started: int | None = None
+        self.published = 0  # realtime: references published since the start
         if self.mode == "lockstep":
             self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS,
                                      raw=True)
@@ -63,6 +64,7 @@ class ReferenceNode(RigNode):
 
     def on_start(self, _request, response):
         self.started = time.monotonic_ns()
+        self.published = 0
         self.set_state("running", "started")
         response.success, response.message = True, "reference started"
         return response
@@ -86,6 +88,25 @@ class ReferenceNode(RigNode):
         if self.started is not None:
             t_ns = time.monotonic_ns() - self.started
             self.publish_data(self.pub, topics.float64_payload(float(self.reference.values(t_ns))))
+            self.published += 1
+
+    def headline(self) -> str:
+        """Lockstep: no running state (it follows /clock): the ticks answered say it."""
+        if self.mode == "lockstep" and self.state == "idle":
+            return f"ready: {self.k} of {len(self.t_ns)} /clock ticks answered"
+        if self.mode == "realtime" and self.state == "running":
+            return f"running: {self.published} references published"
+        return super().headline()
+
+    def figures(self) -> dict:
+        """Mode; lockstep: the /clock ticks answered and the run's samples; realtime: the
+        references published since the start."""
+        figures = {**super().figures(), "mode": self.mode}
+        if self.mode == "lockstep":
+            figures.update({"ticks answered": self.k, "samples": len(self.t_ns)})
+        else:
+            figures["published"] = self.published
+        return figures
 
 
 def main(args=None) -> int:
