@@ -1,6 +1,7 @@
 """/diagnostics: every node's health as diagnostic_msgs/DiagnosticArray, read by a plain rclpy
-subscriber of the test's own (its own context, none of the package's node classes), as
-rqt_robot_monitor or Foxglove would read it."""
+subscriber of the test's own (``diagnostics_listener``: its own context, none of the package's
+node classes), as rqt_robot_monitor or Foxglove would read it. (The foreign controller's
+status, published by the rig, is tested in test_external.py.)"""
 
 from __future__ import annotations
 
@@ -15,36 +16,10 @@ from ros_harness import spin_until
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.node import Node  # noqa: E402
+from diagnostics_listener import LEVELS, listener, of, values  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-
-LEVELS = {DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR}
-
-
-def listener(context, arrays: list | None = None) -> tuple[Node, list[DiagnosticStatus]]:
-    """A plain node that keeps every DiagnosticStatus that arrives on /diagnostics (and every
-    array in ``arrays``), reliable and volatile as rqt_robot_monitor subscribes."""
-    node = Node("diagnostics_listener", context=context)
-    statuses: list[DiagnosticStatus] = []
-
-    def on_array(array: DiagnosticArray) -> None:
-        statuses.extend(array.status)
-        if arrays is not None:
-            arrays.append(array)
-
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_array,
-                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    return node, statuses
-
-
-def values(status: DiagnosticStatus) -> dict[str, str]:
-    return {kv.key: kv.value for kv in status.values}
-
-
-def of(statuses: list[DiagnosticStatus], name: str) -> list[DiagnosticStatus]:
-    return [s for s in statuses if s.name == name]
 
 
 def test_a_rig_run_has_one_status_per_node_with_its_figures(ros, tmp_path):

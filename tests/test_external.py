@@ -141,9 +141,16 @@ def test_a_foreign_pid_scores_as_the_in_process_pid_live_and_from_its_bag(foreig
     assert all(str(SCRIPT) in p for p in processes_under(namespace))  # ... and only it
 
 
-def test_the_rig_sets_the_foreign_parameters_and_each_run_equals_the_core(foreign, namespace):
+def test_the_rig_sets_the_foreign_parameters_and_each_run_equals_the_core(foreign, namespace,
+                                                                         ros):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from diagnostics_listener import listener, of, values
+
     from sma_nodes.ros.external import ExternalRig
 
+    context, executor = ros
+    diagnostics, statuses = listener(context)
+    executor.add_node(diagnostics)
     foreign()
     config = RunConfig(SquareWave(0.25, 1), GAINS, FAST_SCHEME)
     with ExternalRig(config, namespace, timeout=30) as rig:
@@ -161,6 +168,23 @@ def test_the_rig_sets_the_foreign_parameters_and_each_run_equals_the_core(foreig
             rig.check_tunable(SearchSpace((Dimension("fault", 0.0, 1.0),)))
         with pytest.raises(ParameterError, match=r"allows kp in \[0, 1e\+06\] only"):
             rig.check_tunable(SearchSpace((Dimension("kp", 0.0, 2e6),)))
+    # the rig reported the foreign node on /diagnostics, under its name: the second run's end
+    samples = str(len(config.scheme.grid(config.reference)[0]))
+
+    def reported():
+        mine = of(statuses, f"{namespace}/pid")
+        return mine and "answer latency p50 (ms)" in values(mine[-1]) and mine[-1]
+
+    spin_until(executor, reported, timeout=30, what="the foreign node's diagnostics")
+    status = reported()
+    figures = values(status)
+    assert status.level == DiagnosticStatus.OK and status.hardware_id == namespace
+    assert (figures["samples"], figures["answers"]) == (samples, samples)
+    assert status.message == f"contract kept: {samples} answers to {samples} samples"
+    assert figures["violations"] == "0" and figures["clamped answers"] == "0"
+    assert figures["checked by"] == f"{namespace}/contract_monitor"
+    assert 0 < float(figures["answer latency p50 (ms)"]) <= float(
+        figures["answer latency max (ms)"])
 
 
 def test_a_controller_without_parameter_services_runs_all_the_same(foreign, namespace):
@@ -219,6 +243,30 @@ def test_a_contract_violation_names_the_sample_and_leaves_nothing_running(
     report = json.loads(read_bag(bag, allow_truncated=True).metadata[
         "sma_nodes.controller"]["report"])
     assert [message in v for v in report["violations"]] == [True]
+
+
+def test_a_contract_violation_is_an_error_on_diagnostics(foreign, namespace, ros):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from diagnostics_listener import listener, of, values
+
+    from sma_nodes.ros.external import ContractViolation, ExternalRig
+
+    context, executor = ros
+    diagnostics, statuses = listener(context)
+    executor.add_node(diagnostics)
+    foreign(fault="nonfinite", fault_sample=5, **gains_parameters(Gains(0.05, 0.05, 0.0)))
+    config = RunConfig(SquareWave(0.25, 1), GAINS, FAST_SCHEME)
+    with pytest.raises(ContractViolation, match="with nan"), ExternalRig(
+            config, namespace, timeout=15) as rig:
+        rig.run()
+    spin_until(executor, lambda: any(s.level == DiagnosticStatus.ERROR
+                                     for s in of(statuses, f"{namespace}/pid")),
+               timeout=30, what="an ERROR for the foreign node")
+    error = next(s for s in of(statuses, f"{namespace}/pid")
+                 if s.level == DiagnosticStatus.ERROR)
+    assert "answered sample 5 (t = 0.100 s) with nan" in error.message
+    assert values(error)["violations"] == "1"
+    assert values(error)["violation"] == error.message
 
 
 def test_a_controller_that_never_appears_is_named_and_nothing_is_left_running(namespace):

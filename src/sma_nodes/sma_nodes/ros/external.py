@@ -25,7 +25,9 @@ that name can be off, not the detection.)
 Any violation ends the run with ``ContractViolation`` (one line); what was measured - the
 node's name, its answer latency (p50/p99/max, arrival at the rig of the k-th contraction to
 that of the k-th current) and the violations - is returned with the run and stored in the bag
-as the metadata record ``sma_nodes.controller``.
+as the metadata record ``sma_nodes.controller``. The same is on ``/diagnostics`` while the rig
+runs (the foreign node need publish none itself): a DiagnosticStatus named after the foreign
+node, published by the rig's monitor about 1 Hz and at every violation and run's end.
 """
 
 from __future__ import annotations
@@ -42,7 +44,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterType
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
@@ -58,7 +62,19 @@ from sma_nodes.bags.evaluate import evaluate_bag
 from sma_nodes.core import RunConfig, RunResult
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError, PeerTimeout, SmaError
-from sma_nodes.nodes.base import DATA_QOS, float64_of, qualified_name, reads_of
+from sma_nodes.nodes.base import (
+    DATA_QOS,
+    DIAGNOSTICS_PERIOD_S,
+    DIAGNOSTICS_QOS,
+    ERROR,
+    OK,
+    WARN,
+    diagnostic_array,
+    diagnostic_status,
+    float64_of,
+    qualified_name,
+    reads_of,
+)
 from sma_nodes.ros.rig import Rig, RigClient
 
 EXTERNAL = "external"  # the --controller name of a foreign controller node
@@ -156,6 +172,9 @@ class AnswerMonitor(Node):
 
     It spins its own executor in a thread of the rig: the events executor that runs the rig's
     client and recorder passes no message info to callbacks.
+
+    It also publishes the foreign node's DiagnosticStatus (``diagnosis``): the node publishes
+    none of ours, so the rig reports what it checks of it, under the node's name.
     """
 
     def __init__(self, namespace: str, context, limits: tuple[float, float]) -> None:
@@ -163,6 +182,13 @@ class AnswerMonitor(Node):
         self.limits = limits
         self.create_subscription(Float64, topics.CONTRACTION, self.on_sample, DATA_QOS, raw=True)
         self.create_subscription(Float64, topics.CURRENT, self.on_answer, DATA_QOS, raw=True)
+        self.subject: str | None = None  # the foreign node's name, once found
+        self.violations: list[str] = []  # the run's (the client's list)
+        self.latency_s: dict | None = None  # the last run's percentiles, once it is over
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                     DIAGNOSTICS_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.reset()
         self.spinner = SingleThreadedExecutor(context=context)
         self.spinner.add_node(self)
@@ -187,6 +213,7 @@ class AnswerMonitor(Node):
         self.last_sample = time.monotonic_ns()  # steady time of the latest sample's arrival
         self.first_bad: tuple[int, float] | None = None  # (sample, value) of a non-finite answer
         self.clamped = 0  # answers outside the current limits (the plant clamps them)
+        self.latency_s = None
 
     @property
     def samples(self) -> int:
@@ -211,6 +238,30 @@ class AnswerMonitor(Node):
         self.answer_value.append(value)
         self.answer_sent.append(info["source_timestamp"])
         self.answer_received.append(info["received_timestamp"])
+
+    def diagnosis(self) -> DiagnosticStatus:
+        """The foreign node's status: ERROR once it broke the contract, WARN if the plant
+        clamped answers of it, else OK; the samples and answers counted, the violations, the
+        answer latency once a run is over (percentiles are not computed while it goes)."""
+        clamped = (f"{self.clamped} answers outside [{self.limits[0]:g}, {self.limits[1]:g}] A "
+                   "(clamped by the plant)") if self.clamped else None
+        if self.violations:
+            level, message = ERROR, self.violations[-1]
+        else:
+            level = WARN if clamped else OK
+            message = "; ".join(filter(None, (f"contract kept: {self.answers} answers to "
+                                              f"{self.samples} samples", clamped)))
+        latency = self.latency_s or {}
+        return diagnostic_status(self.subject, self.get_namespace(), level, message, {
+            "checked by": self.get_fully_qualified_name(), "samples": self.samples,
+            "answers": self.answers, "clamped answers": self.clamped,
+            "violations": len(self.violations),
+            "violation": self.violations[-1] if self.violations else None,
+            **{f"answer latency {part} (ms)": latency[part] * 1e3 for part in latency}})
+
+    def publish_diagnostics(self) -> None:
+        if self.subject is not None and self.context.ok():
+            self.diagnostics_pub.publish(diagnostic_array(self, [self.diagnosis()]))
 
     def _pairs(self, answers: array, samples: array) -> tuple[np.ndarray, np.ndarray]:
         n = min(len(answers), len(samples))  # copies: the monitor's thread may append
@@ -283,6 +334,7 @@ class ExternalClient(RigClient):
         if self.controller is None or found[0].name != self.controller.name:
             self.controller_parameters = AsyncParameterClient(self.node, found[0].name)
         self.controller = found[0]
+        self.monitor.subject = self.controller.name
         return self.controller
 
     def _parameter_call(self, method, *args, what: str):
@@ -336,7 +388,7 @@ class ExternalClient(RigClient):
         if parameters:
             self.set_values(parameters)
         self.values = self.read_values() if self.has_parameter_services() else None
-        self.violations = []
+        self.violations = self.monitor.violations = []
         result = super().run(parameters, bag)
         return ExternalRunResult(result.costs, result.steps, result.sim_time_s,
                                  result.wall_time_s, result.trajectory, result.response,
@@ -388,6 +440,7 @@ class ExternalClient(RigClient):
 
     def violate(self, message: str) -> None:
         self.violations.append(message)
+        self.monitor.publish_diagnostics()
         with contextlib.suppress(SmaError):  # leave the plant idle, not waiting for an answer
             self.call("plant", "stop")
         raise ContractViolation(message)
@@ -452,6 +505,8 @@ class ExternalClient(RigClient):
         finally:
             self.report = self.contract_report()
             recorder.writer.add_metadata(CONTROLLER_RECORD, {"report": json.dumps(self.report)})
+            self.monitor.latency_s = self.report["latency_s"]
+            self.monitor.publish_diagnostics()
 
     def contract_report(self) -> dict:
         monitor = self.monitor
