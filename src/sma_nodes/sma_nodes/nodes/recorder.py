@@ -60,7 +60,6 @@ class RecorderNode(RigNode):
             raise ValueError("recorder: parameter 'path' (the bag folder) is required")
         self.keep = keep
         self.live: LiveView | None = None  # a live view fed what is written (sma-rig --live)
-        self.dropped = 0  # messages that came after their bag was finished
         self.writer: BagWriter | None = None
         self.record = self.given_record()
         self.learning: dict | None = None
@@ -105,6 +104,7 @@ class RecorderNode(RigNode):
 
     def open(self, path: str) -> None:
         self.error: str | None = None  # why writing stopped (disk full): the run fails with it
+        self.dropped = 0  # messages that came after their bag was finished, until the next
         if self.state == "failed":  # a new bag after a failed one
             self.set_state("idle")
         self.queues = {key: deque() for key in topics.RECORDED}
@@ -304,10 +304,6 @@ class RecorderNode(RigNode):
                 **{f"written {key.lstrip('/')}": n for key, n in self.writer.counts.items()},
                 "run record": self.record is not None, "dropped messages": self.dropped,
                 "error": self.error}
-
-    def publish_diagnostics(self) -> None:
-        if not self.destroyed:  # (as publish_status)
-            super().publish_diagnostics()
 
     def on_stop(self, _request, response):
         self.close()
