@@ -42,7 +42,7 @@ SIGNALS = ("contraction", "temperature", "reference", "current")
 
 @pytest.fixture(scope="module")
 def run():
-    return simulate(CONFIG, keep_trajectory=True)
+    return simulate(CONFIG, keep_trajectory=True, response=True)
 
 
 def serialize(kind: str, value) -> bytes:
@@ -205,7 +205,7 @@ def test_a_fixed_step_rig_whose_grid_misses_the_switch_times(tmp_path):
     from sma_nodes.core.simulate import Trajectory
 
     config = RunConfig(SquareWave(0.3, 2), CONFIG.gains, scheme=Scheme("fd", dt=0.001))
-    local = simulate(config, keep_trajectory=True)
+    local = simulate(config, keep_trajectory=True, response=True)
     fine = local.trajectory
     grid = np.append(np.arange(0, fine.t_ns[-1], 1_000_000), fine.t_ns[-1])
     sampled = Trajectory(grid, config.reference.values(grid),

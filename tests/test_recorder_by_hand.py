@@ -97,7 +97,7 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
     assert recorder.stop(signal.SIGINT, 30) == 130, recorder.text()
 
     scored = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
-    local = simulate(config).costs
+    local = simulate(config, response=True).costs
     for key, value in local.as_dict().items():
         assert scored[key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
     assert scored["samples"] == samples and scored["inferred"]["stamping"] == "grid"
