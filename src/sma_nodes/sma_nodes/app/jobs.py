@@ -198,7 +198,7 @@ def main_job(config: RunConfig, settings: OptimiseSettings, bag_dir: str, execut
         + (f", {settings.starts} starts" if settings.method == "nelder-mead" else "")
         + f", seed {settings.seed}, in process)")
     summary, best = optimise_job(config, settings)
-    local = simulate(best)
+    local = simulate(best, response=True)
     bag = new_folder(bag_dir, time.strftime(f"main_{name}_%Y%m%d_%H%M%S"))  # its own
     say(f"2. verifying through the ROS graph (3 node processes), recording {bag}")
     graph = run_graph(best, bag=bag, executor=executor, timeout=timeout, attach=attach,
