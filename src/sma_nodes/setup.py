@@ -37,6 +37,7 @@ setup(
     maintainer_email="sma-nodes@example.invalid",
     description="ROS 2 virtual actuator rig for an SMA wire: plant, PID, reference, optimiser.",
     license="Apache-2.0",
+    tests_require=["pytest"],  # as `ros2 pkg create` writes it: colcon test runs pytest on test/
     entry_points={
         "console_scripts": [f"{name} = sma_nodes.__main__:main" for name in EXECUTABLES],
         "sma_nodes.executables": [f"{name} = {target}" for name, target in EXECUTABLES.items()],

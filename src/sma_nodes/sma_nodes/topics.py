@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The rig's topics, message types and QoS, defined once (ROS-free, so that the bag module and
 the nodes share them).
 
@@ -44,8 +58,7 @@ DIAGNOSTICS_QOS = {"history": "keep_last", "depth": 1, "reliability": "reliable"
 
 MSG_DEFINITIONS = {
     FLOAT64: "float64 data\n",
-    CLOCK_TYPE: ("builtin_interfaces/Time clock\n"
-                 "================================================================================\n"
+    CLOCK_TYPE: ("builtin_interfaces/Time clock\n" + "=" * 80 + "\n"
                  "MSG: builtin_interfaces/Time\n"
                  "int32 sec\n"
                  "uint32 nanosec\n"),
@@ -113,7 +126,6 @@ def qos_profiles(profile: dict) -> list[dict]:
 
 def qos_yaml(profile: dict) -> str:
     """The same as the YAML string that MCAP channel metadata ``offered_qos_profiles`` holds."""
-
     return yaml.safe_dump(qos_profiles(profile), sort_keys=False)
 
 

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``sma-rig bench``: speed and memory measured on this machine (never asserted in tests)."""
 
 from __future__ import annotations
@@ -72,7 +86,6 @@ print(json.dumps(figures))
 
 def controller_config(name: str) -> RunConfig:
     """The scalar run with controller ``name`` (its default parameters; PID: Table 6.2's)."""
-
     return SCALAR if name == "pid" else SCALAR.with_controller(registry.get(name).params())
 
 
@@ -107,8 +120,8 @@ def run_bench(quick: bool = False, log=print) -> dict:
 
     figures: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                                 f"Python {platform.python_version()}", "numba": HAVE_NUMBA,
-               # a shared machine: the load it was measured under (1, 5, 15 min)
-               "load_average_start": list(os.getloadavg())}
+                     # a shared machine: the load it was measured under (1, 5, 15 min)
+                     "load_average_start": list(os.getloadavg())}
     simulate(SCALAR)
     steps = simulate(SCALAR).steps
     run_s = best_time(lambda: simulate(SCALAR), 30)
@@ -179,7 +192,6 @@ def run_bench(quick: bool = False, log=print) -> dict:
 def _cluster_figures(cost, workers: int, log) -> dict:
     """Runs/s on the local pool and on a Dask LocalCluster of as many worker processes, the
     same 240 runs measured alternately (best of 2 each), both engines started and warm."""
-
     grid = [Gains(1.0 + 0.05 * k, 0.5, 0.1 * (k % 7)) for k in range(240)]
     best = {"pool": float("inf"), "cluster": float("inf")}
     with RunPool(workers) as pool, DaskPool(f"local:{workers}") as cluster:
@@ -220,7 +232,6 @@ def _graph_figures(log) -> dict:
     """Lockstep steps/s through the graph - node processes with either executor, and the
     composed rig - next to the bare rclpy round trip measured in the same run (a lockstep
     step is five messages, so the round trip bounds it)."""
-
     figures = {}
     config = RunConfig(SquareWave(0.25, 4), Gains(1.1477, 0.4265, 1.346))  # 8,800 steps
     patient = 60.0  # peer timeout: a loaded machine must slow the figure, not fail it
@@ -292,7 +303,6 @@ def _cpu_seconds(rig) -> dict[str, float]:
 def _realtime_figures(log, seconds: float) -> dict:
     """``seconds`` of a 1 kHz realtime run through the node processes, paced by the plant's
     timing thread and by an rclpy timer, and the composed rig with the timing thread."""
-
     config = RunConfig(Step(seconds), SCALAR.gains, Scheme("fd", dt=1e-3))
     figures = {}
     for key, timing, compose in (("realtime_1khz", "thread", False),
@@ -337,9 +347,6 @@ def pingpong(count: int = 5000, composed: bool = False, timeout: float = 60.0) -
     """Round trips per second of one raw Float64 each way between two rclpy nodes (events
     executor, the rig's QoS): in two processes, or (``composed``) in this one. The bound of
     a lockstep rig, whose step is five such messages."""
-
-
-
     namespace = f"/pingpong_{os.getpid()}_{time.monotonic_ns()}"
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``sma-rig excite``: an open-loop excitation run through the ROS graph, recorded - the
 experiment a user runs on a wire to collect identification data (``sma-rig identify``).
 
@@ -61,7 +75,6 @@ def run_excitation(excitation: Excitation, bag: str | Path, dt: float = 0.01,
                    progress: Callable[[str], None] = lambda _text: None) -> ExciteRun:
     """Run ``excitation`` through the graph (plant, exciter, reference node processes and the
     in-process recorder), record it to ``bag``, and compare it with the in-process open loop."""
-
     bag = Path(bag)
     if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
         raise BagError(f"{bag}: exists and is not empty; choose a new bag path")

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The study's report: tables side by side with the thesis, and PNG plots in the thesis's style
 (Fig. 6.5 run, Fig. 6.14 input-output map, Fig. 6.1/6.15/6.22 cross-evaluation, Fig. 6.3 cost
 landscape), written to a folder with the numbers as JSON."""
@@ -28,6 +42,7 @@ def pyplot():
     import matplotlib.ticker
 
     return plt
+
 
 TITLES = {"j1": "J1 (output tracking, Fig. 6.1)", "j2": "J2 (point tracking, Fig. 6.15)",
           "j3": "J3 (spread tracking, Fig. 6.22)"}

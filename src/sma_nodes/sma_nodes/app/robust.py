@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Robust and band objectives: one controller scored over a band of square-wave frequencies and
 over wires drawn from a population (manufacturing tolerances, ambient, a fit's standard errors).
 
@@ -199,7 +213,6 @@ def standard_error_tolerances(path: str, errors: object) -> tuple[Tolerance, ...
 
 def load_population(path: str | Path) -> Population:
     """A population file, or a wire file whose fit has standard errors (see the module doc)."""
-
     path = Path(path)
     document = read_yaml(path, "population file")
     if isinstance(document, dict) and set(document) & {"wire", "surface", "fit"}:
@@ -430,8 +443,8 @@ class RobustOptimum:
                 "cost": self.cost,
                 "evaluations": self.evaluations}
         if self.errors is not None:
-            data.update(robust_cost=objective.score(self.errors), **spread(self.errors,
-                                                                            objective))
+            data.update(robust_cost=objective.score(self.errors),
+                        **spread(self.errors, objective))
         return data
 
 
@@ -476,7 +489,6 @@ def _phase(pool, label: str):
 def search(objective: BandObjective, settings: RobustSettings, pool=None) -> tuple:
     """(x, cost, evaluations) of the multi-start search (the optimiser's API; the one call
     that depends on its signature)."""
-
     space = objective.config.space()
     starts = initial_points(space, settings.method, settings.starts, settings.seed,
                             settings.given)
@@ -490,7 +502,6 @@ def robust_study(config: RunConfig, settings: RobustSettings,
     """The robust optimum over the band and ``settings.samples`` wires of ``population``;
     with ``compare`` also the nominal band optimum (the base wire only) and the per-frequency
     optima (base wire, one frequency each), every one evaluated on the whole population."""
-
     began = time.perf_counter()
     population = population or Population()
     members = population.sample(settings.samples, settings.seed)
@@ -515,9 +526,8 @@ def robust_study(config: RunConfig, settings: RobustSettings,
     evaluate = Errors(objective)
     tasks = [c.x for c in controllers]
     engine = _phase(pool, "population") if pool else None
-    for controller, errors in zip(controllers,
-                                  engine.map(evaluate, tasks) if engine else map(evaluate,
-                                                                                  tasks)):
+    results = engine.map(evaluate, tasks) if engine else map(evaluate, tasks)
+    for controller, errors in zip(controllers, results):
         controller.errors = np.asarray(errors)
     runs += len(controllers) * objective.runs_per_evaluation
     return RobustResult(settings, population.describe(), objective, robust, nominal,

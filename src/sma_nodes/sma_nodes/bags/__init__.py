@@ -1,7 +1,20 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Bags: runs as rosbag2 bag folders (``metadata.yaml`` plus ``.mcap`` files), ROS-free.
 
 ``metadata`` the format's constants and metadata records; ``writer`` writes a run; ``reader`` reads
 ours fast (bulk numpy decoding) and any rosbag2 bag through rosbags; ``recover`` finishes a killed
 recorder's file; ``evaluate`` scores a bag offline; ``signals`` reads the identification
 signals of any bag; ``foxglove`` writes the Foxglove layout of the rig's topics."""
-

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Reading a bag: our own MCAP files walked record by record (runs of fixed-size Float64 and
 Clock messages decoded in bulk with numpy; the complete chunks of a file whose writer was killed
 before its summary), and any other rosbag2 bag (SQLite3, split, other writers) through rosbags."""
@@ -240,7 +254,7 @@ class _Scanner:
         elif op == OP_CHANNEL:
             channel_id, schema_id = body.take("<HH")
             topic = body.string()
-            _encoding = body.string()
+            body.string()  # the message encoding, not used here
             metadata = body.string_map()
             if channel_id not in self.channels:
                 self.channels[channel_id] = Channel(topic, self.schemas.get(schema_id, ""),
@@ -486,5 +500,3 @@ def timeline(bag: Bag, keys: list[str]) -> tuple[np.ndarray, np.ndarray, list[by
                      for k in keys])
     order = np.lexsort((rank[w], t)) if len(t) else np.empty(0, np.int64)
     return t[order], w[order], [payloads[i] for i in order.tolist()]
-
-

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``sma-rig bag recover``: rewrite the complete chunks of a killed recorder's MCAP file as a
 finished bag (summary, ``metadata.yaml``), marked recovered (the run may end early)."""
 
@@ -31,7 +45,6 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> dict:
     lost is at most the chunk the writer was filling (``CHUNK_BYTES`` of messages, uncompressed)
     and the torn record after it. The source is left untouched; ``out`` (default
     ``<bag>_recovered``) must not exist."""
-
     folder, files, info = bag_files(path)
     given = Path(path) if Path(path).is_file() else folder  # what messages name
     if any(f.suffix != ".mcap" for f in files):
@@ -110,5 +123,3 @@ def _qos_list(text: str | None) -> list:
     except yaml.YAMLError:
         return []
     return value if isinstance(value, list) else []
-
-

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Signals of any rosbag2 bag, for identification: the ``current``, ``contraction`` and
 ``temperature`` streams (log times and values) from a bag of any writer - MCAP or SQLite3
 storage, split into several files, compressed, under any namespace, grid- or receipt-stamped.
@@ -109,7 +123,6 @@ def _values(reader, payloads: list[bytes], msgtype: str, topic: str) -> np.ndarr
 
 def read_record(path: str | Path, namespace: str | None = None, grid: str = "auto"):
     """The bag's signals on one grid, ready to identify from (``core.identify.Record``)."""
-
     streams = read_signals(path, namespace)
     return pair_streams(str(path), streams[topics.CURRENT], streams[topics.CONTRACTION],
                         streams.get(topics.TEMPERATURE), grid=grid)

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """From parsed arguments to what the layers below take: the run's configuration (``RunConfig``,
 from the run schema's options, a wire file and ``--set``), the optimiser's settings (through
 ``OptimiseSettings.from_options``, the one builder), robust settings, a foreign controller's
@@ -172,5 +186,3 @@ def float_list(option: str, text: str | None) -> tuple[float, ...]:
         return tuple(float(v) for v in text.split(","))
     except ValueError:
         raise UsageError(f"{option} takes comma-separated numbers, got {text!r}") from None
-
-

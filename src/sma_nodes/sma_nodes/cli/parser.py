@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The command line's parser: every command and option of ``sma-rig``. Run options are derived
 from the run schema (``core.schema`` specs: name, type, default, range, unit, help), controller
 options from the registered controllers; each command's handler is the name of its function in
@@ -27,8 +41,8 @@ DESCRIPTION = ("the rig of an SMA wire: simulate, run through ROS, record and ev
 
 
 def one_line(message: str) -> str:
-    """An error message as one line: a typed value's newline, tab or other control character
-    is shown escaped (``\\n``), not printed."""
+    r"""An error message as one line: a typed value's newline, tab or other control character
+    is shown escaped (``\n``), not printed."""
     return re.sub(r"[\x00-\x1f\x7f]", lambda m: repr(m.group())[1:-1], message)
 
 
@@ -493,5 +507,3 @@ def add_identify_parsers(commands) -> None:
                     help="seconds to wait for a peer before giving up")
     ex.add_argument("--json", action="store_true")
     ex.set_defaults(handler="cmd_excite")
-
-

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Identification: fit the wire's FOD surface and heat parameters to recorded current,
 contraction and (when recorded) temperature, by simulating the project's one kernel.
 
@@ -405,7 +419,6 @@ def identify(records: Sequence[Record], fit: Sequence[str] = DEFAULT_FIT,
              progress: Callable[[str], None] | None = None) -> Identification:
     """Fit ``fit`` (names of ``FITTABLE``) to ``records``; the rest of ``base`` (Table 5.1-5.3
     by default) is held, and ``base`` gives the first start."""
-
     began = time.perf_counter()
     base = base or WireFile()
     noise = noise or Noise()

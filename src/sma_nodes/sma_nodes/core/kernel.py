@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The model's one implementation: Preisach update, heating step and the run loop.
 
 Written in the subset of Python that numba compiles; without numba (or with
@@ -233,7 +247,7 @@ def plant_step(current, dt, rk4, w, p, plant, stairs, meta):
 
 
 def _run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant, stairs, meta,
-              y_out, temp_out, current_out):
+               y_out, temp_out, current_out):
     """Closed loop over samples 0..m-1 of a chunk: the controller ``step`` at sample j, then the
     plant to sample j+1. ``t_ns`` has m+1 entries. Writes current_out[j], y_out[j+1],
     temp_out[j+1].

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Optimisers over a ``SearchSpace`` (chapter 4.4, section 5.2, and the thesis's closing remark,
 section 7.2: the cost is non-convex, so explore global methods). One interface for every
 method: ``evaluate`` maps a vector ``x`` (one value per dimension of the space) to a cost, and
@@ -365,7 +379,7 @@ AUTO_POLISH = 600       # at most this many runs polish the best search's point 
 
 
 def agreement(results: Sequence[StartResult]) -> str:
-    """"k/n": of a search's independent searches (auto's searches; else Nelder-Mead's starts
+    """``k/n``: of a search's independent searches (auto's searches; else Nelder-Mead's starts
     or a global method's polishes), how many are within ``AGREEMENT`` of the best cost."""
     phases = {r.phase for r in results}
     chosen = [r.cost for r in results

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The run schema: every parameter of a run declared once, with its type, default, range, unit
 and one-line description.
 
@@ -123,9 +137,9 @@ def param(default: Any = MISSING, *, low: float | None = None, high: float | Non
     the field's name as the parameter's name (``CurrentLimits.high`` is ``current_max``);
     ``search`` (controller parameters) holds the optimiser's ``Dimension`` settings
     (``scale``, ``start_high``, ``floor``) - its bounds are the parameter's range."""
-    return field(default=default, metadata={"schema": dict(
-        low=low, high=high, low_open=low_open, unit=unit, description=doc, choices=choices,
-        read_only=read_only), "name": name, "search": search})
+    return field(default=default, metadata={"schema": {
+        "low": low, "high": high, "low_open": low_open, "unit": unit, "description": doc,
+        "choices": choices, "read_only": read_only}, "name": name, "search": search})
 
 
 def specs(cls: type, prefix: str = "") -> tuple[Spec, ...]:

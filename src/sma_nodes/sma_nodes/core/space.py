@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The optimiser's search space: one dimension per tunable controller parameter, each with its
 bounds, the scale it is searched on and the range of its random starting points.
 
@@ -76,8 +90,8 @@ class Dimension:
         low = max(self.low, self.floor)
         if self.scale == "log0" and x < low:
             return 0.5 * self.zero_fraction
-        u = (math.log10(max(x, low)) - math.log10(low)) / (math.log10(self.high)
-                                                            - math.log10(low))
+        u = ((math.log10(max(x, low)) - math.log10(low))
+             / (math.log10(self.high) - math.log10(low)))
         if self.scale == "log0":
             u = self.zero_fraction + u * (1.0 - self.zero_fraction)
         return u

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Wire files: a wire and its FOD surface as YAML, the form that ``sma-rig identify`` writes and
 ``--wire FILE`` (every command that runs the model) and the plant's ``wire_file`` parameter read.
 
@@ -50,7 +64,6 @@ MAX_YAML_BYTES = 1 << 20
 def read_yaml(path: Path, what: str) -> object:
     """The YAML document at ``path`` (at most ``MAX_YAML_BYTES``), or one line naming the
     file (``what``: its kind)."""
-
     try:
         if path.is_dir():
             raise SmaError(f"{path}: is a folder, not a {what}")
@@ -106,7 +119,6 @@ def load_wire(path: str | Path) -> WireFile:
 
 def save_wire(path: str | Path, wire_file: WireFile, force: bool = False) -> Path:
     """Write a wire file; an existing file is refused unless ``force``."""
-
     path = Path(path)
     if path.exists() and not force:
         raise SmaError(f"{path} exists: not overwritten (choose another path)")

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Runs on a Dask distributed cluster through the pool interface of ``engine.parallel.RunPool``
 (``map(function, items)`` lazily in order, ``workers``, ``close``, a context manager), so that
 the optimiser, the robust objective and the study use either engine unchanged.
@@ -136,7 +150,6 @@ class DaskPool:
 
     def worker_pids(self) -> dict[str, int]:
         """Worker address -> process id (tests kill one to check that a map survives)."""
-
         return self.client.run(os.getpid)
 
     def map(self, function: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:

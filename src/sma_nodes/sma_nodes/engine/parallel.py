@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Many independent runs (multi-start optimisation, cross-evaluation, landscapes) spread over
 the machine's cores. Worker processes are spawned (never forked: a parent may hold an rclpy
 context or threads); each task is deterministic, so results equal running them one by one, in
@@ -18,7 +32,6 @@ BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 def check_workers(workers: int | None) -> None:
     """``workers`` is None (one per core) or a whole number >= 1."""
-
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise ParameterError("workers", workers, "must be >= 1 (or unset: one per core)")
@@ -26,7 +39,6 @@ def check_workers(workers: int | None) -> None:
 
 def _ignore_sigint() -> None:
     """Workers leave Ctrl-C to the parent (which stops the pool): no traceback from each."""
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 

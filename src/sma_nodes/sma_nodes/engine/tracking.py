@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Progress and resumption for long studies, for any pool (``RunPool`` or ``DaskPool``).
 
 ``TrackedPool`` wraps a pool and has its interface. Every task result is appended to a
@@ -219,7 +233,6 @@ def study_pool(cluster: str | None = None, workers: int | None = None,
                journal: str | Path | None = None, header: dict | None = None,
                progress: bool = True) -> TrackedPool:
     """The engine of a long study: the local pool or a Dask cluster, journaled and shown."""
-
     tracked = TrackedPool(None, journal, header, ProgressBar() if progress else None)
     try:
         tracked.pool = make_pool(cluster, workers)

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """ROS parameters <-> the run schema: the nodes declare their parameters from the schema's
 declarations (``core.schema``; names, defaults, ranges, units, descriptions are not repeated
 here), build the core's dataclasses from the values, and the rig runner derives each node's
@@ -125,7 +139,6 @@ def node_parameters(config: RunConfig, mode: str = "lockstep") -> dict[str, dict
 def params_yaml(config: RunConfig, mode: str = "lockstep") -> str:
     """A ROS 2 parameters file (``--ros-args --params-file``) that sets the plant, controller
     and reference nodes up for a run of ``config``, under any namespace."""
-
     document = {}
     for name, values in node_parameters(config, mode).items():
         nested: dict = {}

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The composed rig: plant, controller, reference and the recorder/client as separate ``Node``
 objects in this one process, on one executor - what a ROS 2 component container does with the
 same nodes (each built with its namespace, ``parameter_overrides`` and remappings, in a shared
@@ -48,8 +62,8 @@ class ComposedRig(Rig):
                            "it cannot be composed")
         for name in self.nodes:
             self.components[name] = compose(COMPONENTS[name], self.context, self.namespace,
-                                       parameters[name], {topics.CLOCK: self.clock_topic},
-                                       log_level=LoggingSeverity.WARN)
+                                            parameters[name], {topics.CLOCK: self.clock_topic},
+                                            log_level=LoggingSeverity.WARN)
 
     def close(self, failed: bool = False) -> None:
         if self.client is not None:

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``pid``: the PID controller of eq. 4.1 (section 5.1, Appendix B.1), the thesis's controller.
 
 Trapezoid integral, backward-difference derivative over the last sample interval (the first
@@ -22,7 +36,7 @@ def gain(default: float, unit: str, doc: str, start_high: float):
     """A non-negative gain: [0, 1000], searched on the log0 scale (shared by PID-like
     controllers)."""
     return param(default, low=0.0, high=1000.0, unit=unit, doc=doc,
-                 search=dict(scale="log0", start_high=start_high, floor=1e-3))
+                 search={"scale": "log0", "start_high": start_high, "floor": 1e-3})
 
 
 @dataclass(frozen=True)

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``sliding-mode``: variable-structure control, the thesis's future work (section 7.2).
 
 The sliding surface on the tracking error e = r - y is s = lambda e + de/dt (de/dt a backward
@@ -28,15 +42,15 @@ class SlidingModeParams(ControllerParams):
     controller = "sliding-mode"
     lam: float = param(1.0, low=0.0, high=100.0, unit="1/s",
                        doc="sliding surface slope lambda (s = lambda e + de/dt)",
-                       search=dict(scale="log0", start_high=10.0, floor=1e-3))
+                       search={"scale": "log0", "start_high": 10.0, "floor": 1e-3})
     phi: float = param(5.0, low=1e-3, high=1000.0, unit="mm/s",
                        doc="boundary layer width phi (switching is s/phi saturated)",
-                       search=dict(scale="log", start_high=20.0, floor=1e-3))
+                       search={"scale": "log", "start_high": 20.0, "floor": 1e-3})
     k: float = param(1.0, low=0.0, high=10.0, unit="A", doc="switching gain",
-                     search=dict(scale="log0", start_high=2.0, floor=1e-4))
+                     search={"scale": "log0", "start_high": 2.0, "floor": 1e-4})
     k_eq: float = param(0.07, low=0.0, high=1.0, unit="A/mm",
                         doc="equivalent control gain (u_eq = k_eq r)",
-                        search=dict(scale="log0", start_high=0.2, floor=1e-4))
+                        search={"scale": "log0", "start_high": 0.2, "floor": 1e-4})
 
 
 @kernel.controller
