@@ -1,4 +1,5 @@
-"""colcon builds the package into the layout ``ros2 run`` resolves, and a node starts from it."""
+"""colcon builds the package into the layout ``ros2 run`` resolves, a node starts from it, and
+``colcon test`` runs the package's own test/ (the ament linters, the executables' smoke test)."""
 
 import os
 import shutil
@@ -6,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -15,11 +17,21 @@ EXECUTABLES = ("plant", "controller", "reference", "recorder", "replay", "optimi
                "live", "sma-rig")
 
 
-@pytest.fixture(scope="module")
-def install(tmp_path_factory):
+# the package's test/, as ros2 pkg create writes it (the linters) and its smoke test
+PACKAGE_TESTS = {"test_flake8", "test_pep257", "test_copyright", "test_every_executable_starts",
+                 "test_the_install_holds_every_console_script"}
+
+
+def colcon_executable() -> str:
     colcon = shutil.which("colcon") or str(Path(sys.executable).parent / "colcon")
     if not Path(colcon).exists():
         pytest.fail("colcon is not installed (scripts/setup.sh installs it)")
+    return colcon
+
+
+@pytest.fixture(scope="module")
+def install(tmp_path_factory):
+    colcon = colcon_executable()
     base = tmp_path_factory.mktemp("ws")
     result = subprocess.run(
         [colcon, "--log-base", str(base / "log"), "build", "--base-paths", str(REPO / "src"),
@@ -66,3 +78,28 @@ def test_a_node_starts_from_the_install_space(install, domain):
     finally:
         node.send_signal(signal.SIGTERM)
         assert node.wait(timeout=30) == 143  # 128 + SIGTERM, as every node and command
+
+
+def test_colcon_test_runs_the_package_tests_and_they_pass(install, domain):
+    """``colcon test`` on the build above (its own build, install and result bases, not
+    ros_ws/'s) runs test/; ``colcon test-result`` passes, and the JUnit files pytest wrote
+    name every linter and smoke test case, none failed, errored or skipped."""
+    colcon = colcon_executable()
+    base = install.parent
+    results = base / "test_results"
+    tested = subprocess.run(
+        [colcon, "--log-base", str(base / "log"), "test", "--base-paths", str(REPO / "src"),
+         "--build-base", str(base / "build"), "--install-base", str(install),
+         "--test-result-base", str(results), "--event-handlers", "console_cohesion-"],
+        cwd=base, capture_output=True, text=True, timeout=600)
+    assert tested.returncode == 0, tested.stdout + tested.stderr
+    report = subprocess.run([colcon, "test-result", "--test-result-base", str(results), "--all",
+                             "--verbose"], cwd=base, capture_output=True, text=True, timeout=60)
+    assert report.returncode == 0, report.stdout + report.stderr
+    outcomes = {}
+    for junit in results.rglob("*.xml"):
+        for case in ET.parse(junit).iter("testcase"):
+            outcomes[case.get("name")] = [child.tag for child in case
+                                          if child.tag in ("failure", "error", "skipped")]
+    assert set(outcomes) >= PACKAGE_TESTS, sorted(outcomes)
+    assert not any(outcomes.values()), outcomes

@@ -77,7 +77,8 @@ def test_every_executable_starts():
         except subprocess.TimeoutExpired:
             process.kill()
             out, err = process.communicate()
-            failures.append(f"{name}: still running after {TIMEOUT_S} s")
+            failures.append(f"{name}: still running after {TIMEOUT_S} s (a node that"
+                            " ignores --help? give it an entry in BAD_PARAMETER)")
             continue
         # Fast DDS may warn about shared memory on stderr: not the node's own output
         lines = [line for line in err.splitlines() if "RTPS_TRANSPORT_SHM" not in line]
