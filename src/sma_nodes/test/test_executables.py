@@ -37,6 +37,7 @@ BAD_PARAMETER = {
     "recorder": ("learn_timeout", "-1.0"),
     "replay": ("rate", "-1.0"),
     "optimiser": ("backend", "bogus"),
+    "live": ("stamp", "bogus"),
 }
 TIMEOUT_S = 120  # a loaded machine imports numpy, numba and rclpy slowly
 

@@ -1,3 +1,17 @@
+# Copyright 2026 sma_nodes developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``pid-2dof``: the PID with what a real bench calls for - a filtered derivative, setpoint
 weights (two degrees of freedom, as Simulink's "PID Controller (2DOF)" and control_toolbox's
 PID have) and back-calculation anti-windup. Its defaults are the thesis's PID (``pid``) to the
@@ -44,16 +58,16 @@ class Pid2DofParams(ControllerParams):
     kd: float = gain(1.3460, "A s/mm", "derivative gain", 12.0)
     tf: float = param(0.0, low=0.0, high=10.0, unit="s",
                       doc="derivative filter time constant (0: unfiltered)",
-                      search=dict(scale="log0", start_high=0.1, floor=1e-4))
+                      search={"scale": "log0", "start_high": 0.1, "floor": 1e-4})
     b_weight: float = param(1.0, low=0.0, high=1.0,
                             doc="setpoint weight b of the proportional term",
-                            search=dict(scale="linear", start_high=1.0))
+                            search={"scale": "linear", "start_high": 1.0})
     c_weight: float = param(1.0, low=0.0, high=1.0,
                             doc="setpoint weight c of the derivative term (0: on the "
-                            "measurement)", search=dict(scale="linear", start_high=1.0))
+                            "measurement)", search={"scale": "linear", "start_high": 1.0})
     tt: float = param(0.0, low=0.0, high=100.0, unit="s",
                       doc="back-calculation anti-windup time constant (0: none)",
-                      search=dict(scale="log0", start_high=5.0, floor=1e-3))
+                      search={"scale": "log0", "start_high": 5.0, "floor": 1e-3})
 
 
 @kernel.controller
