@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from processes import wait_for
 
 from sma_nodes.app.robust import RobustSettings, robust_study
 from sma_nodes.core import Gains, RunConfig, SquareWave
@@ -129,6 +130,15 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
+def _listening(port: int) -> bool:
+    """Something accepts TCP connections on localhost:``port``."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.settimeout(1.0)
+        return probe.connect_ex(("127.0.0.1", port)) == 0
+
+
 def test_a_cluster_started_with_dasks_own_commands_runs_the_cli(tmp_path):
     """docs/robust.md's several-machine recipe on one machine: ``dask scheduler``, ``dask worker``,
     then ``sma-rig optimise --cluster tcp://...`` gives the local pool's answer."""
@@ -149,6 +159,10 @@ def test_a_cluster_started_with_dasks_own_commands_runs_the_cli(tmp_path):
                                 "--host", "127.0.0.1", "--no-dashboard"], stdout=log,
                                stderr=log)
     try:
+        # the scheduler listening first: the CLI refuses an address nobody answers at once
+        wait_for(lambda: scheduler.poll() is not None or _listening(port), timeout=120,
+                 what="the dask scheduler to listen")
+        assert scheduler.poll() is None, (tmp_path / "dask.log").read_text()
         args = ["optimise", "--frequencies", "0.125,0.25", "--cycles", "1",
                 "--population-samples", "2", "--starts", "2", "--max-evaluations", "16",
                 "--robust-only", "--json"]
