@@ -212,3 +212,29 @@ def test_a_wire_file_runs_alike_in_process_and_through_the_graph(domain, tmp_pat
         assert graph[key] == pytest.approx(local[key], rel=1e-12)
     params = sma_rig("params", *common[:-1]).stdout
     assert "convection: 68.0" in params and "x2: 0.045" in params
+
+
+RACE = """
+import json, threading
+from sma_nodes.core import controllers
+barrier, errors = threading.Barrier(6), []
+def look():
+    barrier.wait()
+    try:
+        controllers.get("pid-2dof")
+    except Exception as error:
+        errors.append(str(error))
+threads = [threading.Thread(target=look) for _ in range(6)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+print(json.dumps(errors))
+"""
+
+
+def test_threads_that_first_ask_the_registry_together_all_find_every_controller():
+    """The registry fills once; a thread that asks while another fills it waits for it (it
+    saw ['pid'] alone before)."""
+    from commands import python
+
+    for _ in range(3):
+        assert json.loads(python(RACE).stdout) == []

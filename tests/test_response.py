@@ -9,8 +9,10 @@ import pytest
 from commands import one_line_error, sma_rig
 
 from sma_nodes.core import Gains, RunConfig, SquareWave, Step, simulate
+from sma_nodes.core.optimise import INFEASIBLE, agreement_count
 from sma_nodes.core.response import (
-    INFEASIBLE,
+    MOST,
+    NEVER,
     Requirement,
     ResponseAccumulator,
     penalised,
@@ -151,12 +153,17 @@ def test_a_requirement_is_parsed_checked_and_penalised():
                            ("overshoot<=5", "settling<=2", "steady-state-error <= 0.5"))
     assert (over.name, over.bound, str(over)) == ("overshoot", 5.0, "overshoot<=5")
     assert over.violation(response) == pytest.approx(0.2)  # 6 against 5: 20 % over
-    assert settle.violation(response) == 1000.0  # never settled: broken
+    assert settle.violation(response) == NEVER  # never settled: broken, worse than any miss
+    tight = Requirement.parse("overshoot<=0.00001")
+    assert tight.violation(response) == MOST < NEVER  # a miss is capped below "never"
     assert error.violation(response) == 0.0  # |-0.3| <= 0.5
     assert error.report(response) == {"require": "steady-state-error<=0.5", "value": 0.3,
                                       "met": True, "active": False}
     assert penalised(7.0, response, [error]) == 7.0
     assert penalised(7.0, response, [over, error]) == pytest.approx(INFEASIBLE + 0.2)
+    # penalised searches never agree (1 % of 1e9 would make every infeasible one agree)
+    assert agreement_count([INFEASIBLE + 0.05, INFEASIBLE + 3.0, INFEASIBLE + 900.0]) == 0
+    assert agreement_count([2.0, 2.01, INFEASIBLE + 0.05]) == 2
     for bad in ("overshoot", "overshoot<5", "bogus<=1", "rise<=x", "rise<=-1", "rise<=inf"):
         with pytest.raises(ParameterError, match="require"):
             Requirement.parse(bad)

@@ -45,7 +45,10 @@ def test_step_reference_and_rk4_through_the_graph(domain):
     from sma_nodes.core import Scheme
 
     config = RunConfig(Step(2.0), Gains(4.5228, 0.094519, 0.0013198), Scheme("rk4"))
-    assert_same_run(run_graph(config), config)
+    graph = run_graph(config)
+    assert_same_run(graph, config)
+    worst = graph.response["worst"]  # a response that rises and settles: compared, not None
+    assert worst["rise_s"] > 0 and worst["settling_s"] > worst["rise_s"]
 
 
 def test_gains_change_between_runs_without_restarting(domain):

@@ -111,7 +111,15 @@ def format_optimum(summary: dict, best) -> str:
             f"{summary['cost_function'].upper()} = {summary['cost']:.6g}, "
             f"e_n = {summary['normalized']:.6g} "
             f"({summary['evaluations']} runs, {summary['wall_time_s']:.1f} s, agreement "
-            f"{summary['agreement']})")
+            f"{summary['agreement']})" + "".join(
+                "\n  require " + format_requirement(r) for r in summary.get("requirements", ())))
+
+
+def format_requirement(report: dict) -> str:
+    """One requirement as the optimum meets it: ``overshoot<=5: 4.97 (met, active)``."""
+    value = "never" if report["value"] is None else f"{report['value']:.6g}"
+    state = ("met, active" if report["active"] else "met") if report["met"] else "NOT met"
+    return f"{report['require']}: {value} ({state})"
 
 
 def format_tuned(summary: dict) -> str:

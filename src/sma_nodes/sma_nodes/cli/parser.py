@@ -246,8 +246,9 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
                        help="j1-j3: the thesis's; iae, ise, itae: over the step responses")
     group.add_argument("--require", action="append", metavar="NAME<=BOUND",
                        help="a bound on every step response (repeatable; names "
-                       f"{', '.join(REQUIRABLE)}; e.g. overshoot<=5 settling<=2.0): a run "
-                       "that breaks one is infeasible; the result says which are active")
+                       f"{', '.join(REQUIRABLE)}; e.g. overshoot<=5 settling<=2.0; a step is "
+                       "r - y at its first sample): a run that breaks one is infeasible; the "
+                       "result says which are active")
     group.add_argument("--starts", type=int, default=8, help="number of starting points")
     group.add_argument("--start", action="append", metavar="X1,X2,...",
                        help="a given starting point, the controller's parameters in order "

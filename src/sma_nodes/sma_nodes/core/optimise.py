@@ -373,6 +373,9 @@ AUTO_SEARCH_RUNS = 600  # at most this many runs per search (sample and local se
 AUTO_ROUND = 4          # independent searches per round (in parallel over a pool)
 AUTO_AGREE = 3          # enough: this many searches within AGREEMENT of the best cost
 AGREEMENT = 0.01        # "within 1 % of the best cost"
+# costs from here up are penalties of infeasible runs (core.response.penalised, --require):
+# searches that end there never agree, however close their penalties are
+INFEASIBLE = 1e9
 AUTO_XTOL = 1e-4        # local search: simplex size (unit cube) ...
 AUTO_FTOL = 1e-6        # ... and spread of its costs (relative) at convergence
 AUTO_POLISH = 600       # at most this many runs polish the best search's point (``polish``)
@@ -388,8 +391,9 @@ def agreement(results: Sequence[StartResult]) -> str:
 
 
 def agreement_count(costs: Sequence[float], tolerance: float = AGREEMENT) -> int:
-    """How many of ``costs`` are within ``tolerance`` (relative) of the lowest one."""
-    finite = [c for c in costs if math.isfinite(c)]
+    """How many of ``costs`` are within ``tolerance`` (relative) of the lowest one; an
+    infeasible run's penalty (>= ``INFEASIBLE``) agrees with nothing."""
+    finite = [c for c in costs if math.isfinite(c) and c < INFEASIBLE]
     if not finite:
         return 0
     best = min(finite)

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sma_nodes.core.optimise import INFEASIBLE
 from sma_nodes.errors import ParameterError
 
 RISE_LIMITS = (0.1, 0.9)
@@ -178,7 +179,9 @@ def step_response(t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> dict:
 REQUIRABLE = {"rise": "rise_s", "settling": "settling_s", "overshoot": "overshoot_pct",
               "steady-state-error": "steady_state_error", "iae": "iae", "ise": "ise",
               "itae": "itae"}
-INFEASIBLE = 1e9  # the cost of a run that breaks a requirement, plus its relative violations
+# INFEASIBLE (core.optimise): the cost of a run that breaks a requirement, plus its violations
+NEVER = 1e6  # the violation of a metric that never happened: worse than any finite one ...
+MOST = 1e5  # ... which is capped here (a tight bound cannot make a miss look better than never)
 ACTIVE = 0.01  # a met requirement within this share of its bound is active at the optimum
 
 
@@ -219,12 +222,13 @@ class Requirement:
         return None if value is None else abs(value)
 
     def violation(self, response: dict) -> float:
-        """0 when met; else by how much it is broken, relative to the bound (1000 when the
-        metric never happened)."""
+        """0 when met; else by how much it is broken, relative to the bound (at most ``MOST``),
+        and ``NEVER`` when the metric never happened: a run that never rises or settles is
+        worse than any run that does, however late."""
         value = self.value(response)
         if value is None:
-            return 1000.0
-        return max(0.0, (value - self.bound) / max(self.bound, 1e-12))
+            return NEVER
+        return min(MOST, max(0.0, (value - self.bound) / max(self.bound, 1e-12)))
 
     def report(self, response: dict) -> dict:
         """How the run meets it: its value, met or not, and whether it is active (met within

@@ -234,8 +234,8 @@ def grid_chunks(scheme: Scheme, reference: Reference, chunk_steps: int) -> Itera
 def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink | None = None,
              chunk_steps: int = CHUNK_STEPS, response: bool = False) -> RunResult:
     """Run the closed loop over the whole reference; stream samples to ``sink`` in time order;
-    with ``response``, the step-response metrics too (off for the optimiser's runs: they cost
-    about a tenth of a run)."""
+    with ``response``, the step-response metrics too (off for the optimiser's J1-J3 runs: they
+    cost a quarter to a half of a run, benchmarks/README.md)."""
     start = time.perf_counter()
     plant = Plant(config.wire, config.surface)
     controller = Controller(config.controller, config.limits, config.wire, config.surface)

@@ -41,6 +41,7 @@ line naming it.
 from __future__ import annotations
 
 import importlib
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from importlib.metadata import entry_points
@@ -149,7 +150,9 @@ class ControllerSpec:
 
 
 REGISTRY: dict[str, ControllerSpec] = {}
-_loaded = False
+_LOAD_LOCK = threading.RLock()  # re-entered by the loading thread (load_plugin calls back)
+_started = False  # the loading thread has begun (its own calls back return at once)
+_done = False  # the built-in and entry-point controllers are registered
 
 
 def register(spec: ControllerSpec) -> ControllerSpec:
@@ -172,13 +175,22 @@ def _origin(spec: ControllerSpec) -> str:
 
 
 def _load_built_in() -> None:
-    global _loaded
-    if not _loaded:
-        _loaded = True
-        for module in BUILT_IN:
-            importlib.import_module(f"{__name__}.{module}")
-        for point in entry_points(group=ENTRY_POINTS):
-            load_plugin(point.module, f"entry point {point.name} = ")
+    """Register the built-in controllers and those of other packages' entry points, once;
+    a thread that asks while another loads waits for it (never sees a half-filled registry)."""
+    global _started, _done
+    if _done:
+        return
+    with _LOAD_LOCK:
+        if _done or _started:
+            return
+        _started = True
+        try:
+            for module in BUILT_IN:
+                importlib.import_module(f"{__name__}.{module}")
+            for point in entry_points(group=ENTRY_POINTS):
+                load_plugin(point.module, f"entry point {point.name} = ")
+        finally:
+            _done = True
 
 
 def load_plugin(module: str, named: str = "") -> None:
