@@ -8,6 +8,7 @@ runs="${1:-5}"
 shift || true
 bash scripts/setup.sh
 export PATH="$PWD/.venv/bin:$PATH"
+export PYTHONFAULTHANDLER=1  # every test process: all threads' stacks on a fatal signal
 busy=()
 for _ in $(seq "$(nproc)"); do
   python3 -c "while True: pass" &
