@@ -317,11 +317,13 @@ def test_a_stalled_run_says_where_each_side_stands(domain):
     assert found, message
     k = int(next(group for group in found.groups() if group))
     assert k >= 200
-    # what the plant and the reference (not stopped) sent, exactly; the currents the plant
-    # got, unless the controller stopped between its two deliveries of the last one
+    # what the plant and the reference (not stopped) sent, exactly; of the currents, what had
+    # reached the recorder when the controller froze: the plant's k (or k - 1, if it froze
+    # between its two deliveries of the last one), fewer if the recorder lagged (a loaded
+    # machine: a frozen process delivers nothing more of what it published)
     assert (f"recorded clock {k + 1}, reference {k + 2}, current ") in message, message
-    assert (any(f"current {n}, contraction {k + 1}, temperature {k + 1}" in message
-                for n in (k, k - 1))), message
+    currents = re.search(rf"current (\d+), contraction {k + 1}, temperature {k + 1}", message)
+    assert currents and 200 <= int(currents.group(1)) <= k, message
     assert "controller last reported" in message and "answered" in message
 
 
