@@ -80,6 +80,12 @@ class Costs:
         return asdict(self)
 
 
+def samples(t_ns, r, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample times (ns, int64), reference and contraction as the accumulators take them."""
+    return (np.asarray(t_ns, dtype=np.int64), np.asarray(r, dtype=float),
+            np.asarray(y, dtype=float))
+
+
 class CostAccumulator:
     """Accumulates ∫(r-y)² dt, ∫r² dt (trapezoid on the step grid) and the contraction at the
     reference's switch times, over samples given in time order, in any number of chunks."""
@@ -97,9 +103,7 @@ class CostAccumulator:
 
     def feed(self, t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> None:
         """Add samples (not repeating any already fed)."""
-        t_ns = np.asarray(t_ns, dtype=np.int64)
-        r = np.asarray(r, dtype=float)
-        y = np.asarray(y, dtype=float)
+        t_ns, r, y = samples(t_ns, r, y)
         if not len(t_ns):
             return
         dt = np.diff(t_ns) * 1e-9

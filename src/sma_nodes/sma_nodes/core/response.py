@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sma_nodes.core.costs import samples
 from sma_nodes.core.optimise import INFEASIBLE
 from sma_nodes.errors import ParameterError
 
@@ -120,9 +121,7 @@ class ResponseAccumulator:
         self._level: float | None = None  # the reference of the last sample fed
 
     def feed(self, t_ns: np.ndarray, r: np.ndarray, y: np.ndarray) -> None:
-        t_ns = np.asarray(t_ns, dtype=np.int64)
-        r = np.asarray(r, dtype=float)
-        y = np.asarray(y, dtype=float)
+        t_ns, r, y = samples(t_ns, r, y)
         if not len(t_ns):
             return
         previous = np.concatenate(([self._level if self._level is not None else 0.0], r[:-1]))
