@@ -124,7 +124,8 @@ def test_bad_live_port_of_a_rig_is_refused_before_any_node_starts(tmp_path):
 def test_the_live_node_forwards_a_lockstep_stream_at_its_steps_times(ros, start_node):
     """``ros2 run sma_nodes live`` beside a rig: fed by a plain rclpy publisher of /clock and
     the four signals (reliable, keep-all, as the rig's), 200 steps of 1 ms; at 50 Hz it
-    forwards every 20th step, each value at its tick's time; and a /diagnostics message."""
+    forwards every 20th step, each value at its tick's time; and every /diagnostics message:
+    the feeder's once, and the live node's own (about 1 Hz)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from ros_harness import spin_until
@@ -162,16 +163,20 @@ def test_the_live_node_forwards_a_lockstep_stream_at_its_steps_times(ros, start_
         client.poll(0.1)
         return (len(client.received("/contraction")) >= 10
                 and len(client.received("/temperature")) >= 10
-                and client.received("/diagnostics"))
+                and any(b"wire" in p for _t, p in client.received("/diagnostics"))
+                and any(b"/lv/live" in p for _t, p in client.received("/diagnostics")))
 
     wait_for(all_arrived, 60, "the forwarded samples")
     for name in ("contraction", "temperature"):
         decoded = [(t, TYPESTORE.deserialize_cdr(p, "std_msgs/msg/Float64").data)
                    for t, p in client.received(f"/{name}")]
         assert decoded == [(k * 1_000_000, value[name][k]) for k in range(0, 200, 20)], name
-    (_t, payload), = client.received("/diagnostics")
-    status = TYPESTORE.deserialize_cdr(payload, "diagnostic_msgs/msg/DiagnosticArray").status
-    assert [(s.name, s.level) for s in status] == [("wire", 1)]
+    # every /diagnostics message is forwarded: the feeder's, and the live node's own (1 Hz)
+    arrays = [TYPESTORE.deserialize_cdr(p, "diagnostic_msgs/msg/DiagnosticArray").status
+              for _t, p in client.received("/diagnostics")]
+    assert [[(s.name, s.level) for s in status] for status in arrays
+            if status[0].name == "wire"] == [[("wire", 1)]]
+    assert {status[0].name for status in arrays} == {"wire", "/lv/live"}
     client.close()
     node.destroy_node()
     assert live.stop() == 130  # SIGINT, as every node
