@@ -17,7 +17,7 @@ done
 trap 'kill "${busy[@]}" 2>/dev/null || true' EXIT
 for k in $(seq "$runs"); do
   began=$(date +%s)
-  if ! .venv/bin/python -m pytest -q -rf -p no:cacheprovider tests "$@" > "/tmp/sma_under_load_$k.log" 2>&1; then
+  if ! .venv/bin/python -m pytest -q -rf -n auto --dist worksteal tests "$@" > "/tmp/sma_under_load_$k.log" 2>&1; then
     tail -5 "/tmp/sma_under_load_$k.log"
     echo "run $k of $runs FAILED after $(( $(date +%s) - began )) s (log: /tmp/sma_under_load_$k.log)"
     exit 1

@@ -12,4 +12,6 @@ if [ "${1:-}" = "--quick" ]; then
   shift
   tier=(-m quick)
 fi
-exec .venv/bin/python -m pytest -q tests "${tier[@]}" "$@"
+# every core runs tests (pytest-xdist: each worker starts on its own part of the suite and
+# takes over tests from another when it runs out: worksteal), each with its own ROS domains
+exec .venv/bin/python -m pytest -q -n auto --dist worksteal tests "${tier[@]}" "$@"

@@ -15,16 +15,22 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-_domains = itertools.count((os.getpid() * 7) % 100)
+# Under pytest-xdist (scripts/test.sh runs the suite on every core) each worker takes its own
+# share of the ids, so tests running side by side never meet in a domain.
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+_OWN = [d for d in range(1, 102) if (d - 1) % _WORKERS == int(_WORKER.removeprefix("gw"))]
+_domains = itertools.count((os.getpid() * 7) % len(_OWN))
 
 
 @pytest.fixture
 def domain(monkeypatch):
     """A ROS domain of the test's own (inherited by the node processes it starts), one of
-    1-101: the ids whose DDS ports all lie below Linux's ephemeral range (32768-60999). Above
-    101 a participant's discovery port can already be taken by some socket's ephemeral port,
-    and that participant then discovers nobody (seen: 'waiting for ... to appear' for 120 s)."""
-    domain_id = 1 + next(_domains) % 101
+    this worker's share of 1-101: the ids whose DDS ports all lie below Linux's ephemeral
+    range (32768-60999). Above 101 a participant's discovery port can already be taken by some
+    socket's ephemeral port, and that participant then discovers nobody (seen: 'waiting for
+    ... to appear' for 120 s)."""
+    domain_id = _OWN[next(_domains) % len(_OWN)]
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     return domain_id
 

@@ -323,6 +323,7 @@ class ExternalClient(RigClient):
         self.controller: ForeignController | None = None
         self.controller_parameters: AsyncParameterClient | None = None
         self.values: dict[str, float] | None = None  # its doubles (None: no parameter services)
+        self.doubles: list[str] | None = None  # the names of its doubles, once asked
         self.violations: list[str] = []
         self.report: dict = {}
 
@@ -347,6 +348,7 @@ class ExternalClient(RigClient):
                                     f"{what}") from None
         if self.controller is None or found[0].name != self.controller.name:
             self.controller_parameters = AsyncParameterClient(self.node, found[0].name)
+            self.doubles = None
         self.controller = found[0]
         self.monitor.subject = self.controller.name
         return self.controller
@@ -355,9 +357,8 @@ class ExternalClient(RigClient):
         client = self.controller_parameters
         self.spin(client.services_are_ready, f"the parameter services of "
                   f"{self.controller.name}", self.rig.timeout)
-        future = method(client, *args)
-        self.spin(future.done, f"{self.controller.name} to answer {what}", self.rig.timeout)
-        return future.result()
+        return self.await_answer(method(client, *args), f"{self.controller.name} to answer "
+                                 f"{what}", self.rig.timeout)
 
     def has_parameter_services(self) -> bool:
         """Whether the node offers the standard parameter services (a node without them, e.g.
@@ -378,11 +379,14 @@ class ExternalClient(RigClient):
         return {d.name: d for d in descriptors}
 
     def read_values(self) -> dict[str, float]:
-        """The node's double parameters now (what this run uses)."""
-        names = [n for n, d in self.declared().items() if d.type == ParameterType.PARAMETER_DOUBLE]
-        values = self._parameter_call(AsyncParameterClient.get_parameters, names,
+        """The node's double parameters now (what this run uses). Which parameters it declares
+        is asked once per node (two calls fewer a run); their values at every run."""
+        if self.doubles is None:
+            self.doubles = [n for n, d in self.declared().items()
+                            if d.type == ParameterType.PARAMETER_DOUBLE]
+        values = self._parameter_call(AsyncParameterClient.get_parameters, self.doubles,
                                       what="get_parameters").values
-        return {n: parameter_value_to_python(v) for n, v in zip(names, values)}
+        return {n: parameter_value_to_python(v) for n, v in zip(self.doubles, values)}
 
     def set_values(self, values: Mapping[str, float]) -> None:
         parameters = [Parameter(n, value=float(v)) for n, v in values.items()]
@@ -507,7 +511,7 @@ class ExternalClient(RigClient):
                         and monitor.answers >= total and recorder.pending() == max(0, extra)
                         and all(recorder.counts[k] >= total for k in topics.RECORDED))
 
-            self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
+            self.spin_to_end(finished)
             settle = self.settle_s()
             until = monitor.last_sample + int(settle * 1e9)
 

@@ -338,9 +338,9 @@ class RigClient:
             client = AsyncParameterClient(self.node, f"{self.rig.namespace}/{name}")
             self.spin(client.services_are_ready, f"the {name} node's parameter services",
                       self.rig.ready_timeout)
-            future = client.get_parameters(list(wanted))
-            self.spin(future.done, f"the {name} node's parameters", self.rig.timeout)
-            for (key, want), value in zip(wanted.items(), future.result().values):
+            answer = self.await_answer(client.get_parameters(list(wanted)),
+                                       f"the {name} node's parameters", self.rig.timeout)
+            for (key, want), value in zip(wanted.items(), answer.values):
                 have = parameter_value_to_python(value)
                 if have is not None and have != want:
                     mismatches.append(f"{name} {key} = {have!r} (the run: {want!r})")
@@ -349,11 +349,14 @@ class RigClient:
                            f"{'; '.join(mismatches)}")
         self.checked = True
 
-    def spin(self, until, what: str, timeout: float, poll: float = 0.02) -> None:
+    def spin(self, until, what: str, timeout: float, poll: float = 0.02,
+             future: Future | None = None) -> None:
         """Spin until ``until()`` holds; PeerTimeout naming ``what`` after ``timeout`` s.
 
         The executor runs uninterrupted for ``poll`` seconds between checks (the recorder's
-        callbacks must not wait on Python checks); a finished run wakes it early.
+        callbacks must not wait on Python checks); a finished run wakes it early, and so does
+        the answer to ``future`` (the request ``until`` waits for: a service call returns the
+        moment it is answered, not at the next check).
         """
         deadline = time.monotonic() + timeout
         # a dead node is named first, before any timeout it causes
@@ -363,7 +366,14 @@ class RigClient:
             if self.wake.done():
                 self.wake = Future()
             with lifetime.deferred():  # a signal is raised here, not inside a callback
-                self.executor.spin_until_future_complete(self.wake, timeout_sec=poll)
+                self.executor.spin_until_future_complete(
+                    self.wake if future is None or future.done() else future,
+                    timeout_sec=poll)
+
+    def await_answer(self, future: Future, what: str, timeout: float):
+        """The result of the request ``future`` stands for, once answered (``spin``)."""
+        self.spin(future.done, what, timeout, future=future)
+        return future.result()
 
     def on_status(self, name: str, message) -> None:
         self.status[name] = json.loads(message.data)
@@ -396,9 +406,8 @@ class RigClient:
         while True:
             left = deadline - time.monotonic()
             try:
-                self.spin(lambda: futures[-1].done(), what,
-                          max(min(left, RESEND_S) if resend else left, 0.0))
-                return futures[-1].result()
+                return self.await_answer(futures[-1], what,
+                                         max(min(left, RESEND_S) if resend else left, 0.0))
             except PeerTimeout:
                 if time.monotonic() >= deadline or not resend:
                     raise PeerTimeout(f"timed out after {self.rig.ready_timeout:g} s waiting "
@@ -613,7 +622,16 @@ class RigClient:
             return (state == "done" and self.recorder.complete()
                     and (steps is None or len(self.recorder.clock_times) == steps + 1))
 
-        self.spin(finished, "the run to finish", timeout=1e9, poll=0.25)
+        self.spin_to_end(finished)
+
+    def spin_to_end(self, finished) -> None:
+        """Spin until ``finished()``: while the plant runs, checking every 0.25 s (its done
+        wakes the spin); then often, as the last samples reach the recorder."""
+        def ended() -> bool:
+            return self.status.get("plant", {}).get("state") in ("done", "failed")
+
+        self.spin(lambda: finished() or ended(), "the run to finish", timeout=1e9, poll=0.25)
+        self.spin(finished, "the run to finish", timeout=1e9, poll=0.005)
 
     def stall(self) -> str:
         """Where a stalled lockstep run stands, as each side last reported it: the step the
