@@ -16,8 +16,10 @@ def test_bench_quick_reports_the_figures(domain):  # minutes on a loaded machine
                 "cluster_runs_per_s", "plain_python_steps_per_s",
                 "graph_steps_per_s_composed", "pingpong_round_trips_per_s",
                 "pingpong_round_trips_per_s_composed", "graph_events_to_pingpong",
-                "live_slowdown"):
+                "live_slowdown", "evaluation_s_registered", "evaluation_s_foreign"):
         assert figures[key] > 0, key
+    for key in ("registered", "foreign"):  # an evaluation holds its run, and more
+        assert figures[f"evaluation_s_{key}"] > figures[f"evaluation_run_s_{key}"] > 0, key
     for key in ("realtime_1khz", "realtime_1khz_timer", "realtime_1khz_composed"):
         realtime = figures[key]
         assert 0.0 <= realtime["answered_fraction"] <= 1.0, key

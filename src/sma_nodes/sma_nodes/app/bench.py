@@ -168,6 +168,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
     figures.update(_cluster_figures(cost, default_workers(), log))
     figures.update(_bag_figures(log))
     figures.update(_graph_figures(log))
+    figures.update(_evaluation_figures(log, evaluations=1 if quick else 6))
     figures.update(_live_figures(log, pairs=1 if quick else 5))
     figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
     if not quick:
@@ -258,6 +259,73 @@ def _graph_figures(log) -> dict:
     return figures
 
 
+def _evaluation_figures(log, evaluations: int = 6) -> dict:
+    """What an optimiser's evaluation through the graph costs beyond its run (issue 26): the
+    wall time of one evaluation (parameters set, nodes reset, bag opened, the run, bag closed
+    and scored) against the run's own (the plant's start to the run's end: the stepping, the
+    last samples reaching the recorder and, for a foreign controller, the watch for late
+    duplicate answers), median of ``evaluations`` after a first (discovery). For the
+    registered PID (``GraphCost``) and, in a source checkout, a foreign PID that imports
+    nothing of this package (``tests/external_pid.py``, ``ExternalCost``), tuning ``kp``."""
+    from sma_nodes.app.optimise import GraphCost
+    from sma_nodes.core.space import Dimension, SearchSpace
+    from sma_nodes.ros.external import ExternalCost, ExternalRig
+
+    config = RunConfig(SquareWave(0.25, 1), Gains(1.1477, 0.4265, 1.346))  # 2,200 steps
+    figures = {}
+
+    def measure(key: str, rig, evaluate) -> None:
+        runs, plain_run = [], rig.run
+
+        def recorded(*args, **kwargs):  # the run's own figures, as the cost made it
+            runs.append(plain_run(*args, **kwargs))
+            return runs[-1]
+
+        rig.run = recorded
+        spent = []
+        for k in range(evaluations + 1):
+            began = time.perf_counter()
+            evaluate(k)
+            spent.append(time.perf_counter() - began)
+        each, wall = _median(spent[1:]), _median([r.wall_time_s for r in runs[1:]])
+        figures.update({f"evaluation_s_{key}": each, f"evaluation_run_s_{key}": wall,
+                        f"evaluation_overhead_s_{key}": each - wall})
+        log(f"graph evaluation ({key}): {each:.2f} s each, its run {wall:.2f} s: "
+            f"{each - wall:.3f} s beyond the run")
+
+    with tempfile.TemporaryDirectory() as bags, Rig(config, timeout=60.0) as rig:
+        cost = GraphCost(rig, "j1", bags)
+        measure("registered", rig, lambda k: cost(Gains(1.1477 + 0.01 * k, 0.4265, 1.346)))
+    foreign = Path(__file__).resolve().parents[4] / "tests" / "external_pid.py"
+    if not foreign.exists():
+        log("graph evaluation (foreign): skipped (tests/external_pid.py is in the source "
+            "repository)")
+        return figures
+    namespace = f"/bench_{os.getpid()}"
+    node = subprocess.Popen([sys.executable, str(foreign), "--ros-args", "-r",
+                             f"__ns:={namespace}", "-r", f"/clock:={namespace}/clock"],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        with tempfile.TemporaryDirectory() as bags, \
+                ExternalRig(config, namespace, timeout=60.0) as rig:
+            space = SearchSpace((Dimension("kp", 0.0, 5.0, "linear"),))
+            cost = ExternalCost(rig, space, "j1", bags)
+            measure("foreign", rig, lambda k: cost([0.5 + 0.1 * k]))
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            node.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            node.wait()
+    return figures
+
+
+def _median(values: list[float]) -> float:
+    return sorted(values)[len(values) // 2]
+
+
 def _live_figures(log, pairs: int = 5) -> dict:
     """The lockstep slowdown of the live view (``Rig(live=...)``, no viewer connected): wall
     time of the run of ``sma-rig rig --frequency 0.25 --cycles 2`` (4,400 steps) without and
@@ -274,9 +342,7 @@ def _live_figures(log, pairs: int = 5) -> dict:
                 cpu[key].append((time.process_time() - before) / result.steps * 1e6)
             walls[key].append(result.wall_time_s)
 
-    def median(values: list[float]) -> float:
-        return sorted(values)[len(values) // 2]
-
+    median = _median
     ratio = median(walls["with"]) / median(walls["without"])
     log(f"live view: lockstep run {median(walls['without']):.2f} s without, "
         f"{median(walls['with']):.2f} s with (x{ratio:.3f}); runner CPU a step "
