@@ -119,6 +119,9 @@ def test_bad_live_port_of_a_rig_is_refused_before_any_node_starts(tmp_path):
                          "--bag", str(tmp_path / "bag"), ok=False, timeout=120)
     one_line_error(result, f"live_port = {port}: cannot serve")
     assert not (tmp_path / "bag").exists()
+    # no node was started: no (empty) log folder is kept, nor named
+    assert "node logs" not in result.stderr
+    assert not list((tmp_path / "tmp").glob("sma_rig_logs_*"))
 
 
 def test_the_live_node_forwards_a_lockstep_stream_at_its_steps_times(ros, start_node):

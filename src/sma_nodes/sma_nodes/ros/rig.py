@@ -207,8 +207,8 @@ class Rig:
 
     def close(self, failed: bool = False) -> None:
         """SIGINT every node, wait, kill what is left; shut the client down. The rig's log
-        folder is removed unless ``failed`` (then ``self.log_dir`` names what is kept). A
-        signal meanwhile is raised once everything is closed."""
+        folder is removed unless ``failed`` with a node's log in it (then ``self.log_dir``
+        names what is kept). A signal meanwhile is raised once everything is closed."""
         with lifetime.deferred():
             for process in self.processes.values():
                 if process.poll() is None:
@@ -228,7 +228,8 @@ class Rig:
                 self.client.destroy()
                 self.client = None
             rclpy.try_shutdown(context=self.context)
-            if self.own_log_dir and not failed and self.log_dir.is_dir():
+            if self.own_log_dir and self.log_dir.is_dir() and (
+                    not failed or not any(self.log_dir.iterdir())):  # nothing to keep
                 shutil.rmtree(self.log_dir, ignore_errors=True)
 
     def __enter__(self) -> Rig:
@@ -237,7 +238,8 @@ class Rig:
     def __exit__(self, kind: type | None, error: BaseException | None, _tb: object) -> None:
         failed = error is not None and not isinstance(error, KeyboardInterrupt)
         self.close(failed=failed)
-        if failed and self.own_log_dir and isinstance(error, SmaError) and error.args:
+        if (failed and self.own_log_dir and isinstance(error, SmaError) and error.args
+                and self.log_dir.is_dir()):
             error.args = (f"{error.args[0]} (node logs kept in {self.log_dir})",
                           *error.args[1:])
 
