@@ -15,6 +15,7 @@ from sma_nodes.core.response import (
     NEVER,
     Requirement,
     ResponseAccumulator,
+    cost_text,
     penalised,
     step_response,
 )
@@ -164,6 +165,10 @@ def test_a_requirement_is_parsed_checked_and_penalised():
     # penalised searches never agree (1 % of 1e9 would make every infeasible one agree)
     assert agreement_count([INFEASIBLE + 0.05, INFEASIBLE + 3.0, INFEASIBLE + 900.0]) == 0
     assert agreement_count([2.0, 2.01, INFEASIBLE + 0.05]) == 2
+    # progress lines show the miss, not the penalty
+    assert cost_text(penalised(7.0, response, [over, error])) == (
+        "infeasible (requirements missed by 0.2)")
+    assert cost_text(7.0) == "7"
     for bad in ("overshoot", "overshoot<5", "bogus<=1", "rise<=x", "rise<=-1", "rise<=inf"):
         with pytest.raises(ParameterError, match="require"):
             Requirement.parse(bad)

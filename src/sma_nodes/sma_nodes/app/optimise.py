@@ -40,7 +40,7 @@ from sma_nodes.core.optimise import (
     initial_points,
     optimise,
 )
-from sma_nodes.core.response import Requirement, penalised
+from sma_nodes.core.response import Requirement, cost_text, penalised
 from sma_nodes.core.simulate import RunCost
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.engine.cluster import (
@@ -136,7 +136,7 @@ class Progress:
                             **params.as_dict(), "last_cost": cost})
         if self.evaluations % self.every == 0:
             self.report(f"  {self.evaluations} evaluations ({self.reused} from the journal), "
-                        f"best {best:.6g} at {params_text(params)}")
+                        f"best {cost_text(best)} at {params_text(params)}")
 
 
 class _Counted:
@@ -189,7 +189,7 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
     def on_start(result) -> None:
         what = (f"start {tuple(round(float(v), 4) for v in result.start)}"
                 if result.phase == "start" else f"{settings.method} {result.phase}")
-        report(f"  {what}: {result.cost:.6g} after {result.evaluations} runs "
+        report(f"  {what}: {cost_text(result.cost)} after {result.evaluations} runs "
                f"({params_text(best_params(config, result.x))})")
 
     with ExitStack() as stack:
@@ -257,7 +257,7 @@ def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSp
         evaluate = ExternalCost(rig, space, settings.cost, folder, report)
 
         def on_start(result) -> None:
-            report(f"  start {np.round(result.start, 4).tolist()}: {result.cost:.6g} after "
+            report(f"  start {np.round(result.start, 4).tolist()}: {cost_text(result.cost)} after "
                    f"{result.evaluations} runs at {np.round(result.x, 6).tolist()}")
 
         result = optimise(evaluate, space, starts, method=settings.method,

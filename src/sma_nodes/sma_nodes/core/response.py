@@ -246,3 +246,11 @@ def penalised(cost: float, response: dict, requirements) -> float:
     feasible region)."""
     broken = sum(r.violation(response) for r in requirements)
     return cost if broken == 0.0 else INFEASIBLE + broken
+
+
+def cost_text(cost: float) -> str:
+    """A search's cost as a progress line shows it: the value, or for a run that breaks a
+    requirement (``penalised``) the sum of its relative violations, not the raw penalty."""
+    if cost >= INFEASIBLE:
+        return f"infeasible (requirements missed by {cost - INFEASIBLE:.3g})"
+    return f"{cost:.6g}"
