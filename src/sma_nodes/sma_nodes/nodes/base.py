@@ -16,7 +16,9 @@
 declared with descriptors and validated by the core's dataclasses, a JSON status topic that
 reports the node's state and its matched endpoints (the rig's internal protocol), its health on
 ``/diagnostics`` for people and tools (``diagnostic_msgs``, about 1 Hz and at every change of
-state), and a ``main`` that shuts down cleanly on SIGINT and SIGTERM with either executor."""
+state), the managed-node life cycle (``rclpy.lifecycle``: configure, activate, deactivate,
+cleanup through the standard ``lifecycle_msgs`` services) and a ``main`` that shuts down
+cleanly on SIGINT and SIGTERM with either executor."""
 
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lifecycle_msgs.srv import ChangeState
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -40,6 +43,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -159,8 +163,24 @@ def diagnostic_array(node: Node, statuses: list[DiagnosticStatus]) -> Diagnostic
     return array
 
 
-class RigNode(Node):
-    """A Node with validated parameters, warn-once logging, a status topic and diagnostics.
+class RigNode(LifecycleNode):
+    """A managed node with validated parameters, warn-once logging, a status topic and
+    diagnostics.
+
+    Life cycle (``rclpy.lifecycle``; the standard ``~/change_state``, ``~/get_state``, ...
+    services): the node is built unconfigured, with its parameters declared (each checked as it
+    is declared or set, the combination by ``validate``: a node whose start-up parameters are
+    refused does not come up) and its endpoints made. ``configure`` checks the parameters
+    again and loads the step (``on_configure_node``), ``activate`` makes it work
+    (``on_activate_node``: inputs are taken, samples answered, runs accepted), ``deactivate``
+    stops it (``on_deactivate_node``: a run going is stopped, inputs are ignored) and
+    ``cleanup`` resets it (``on_cleanup_node``). ``lifecycle`` is the state it is in, reported
+    in every status and diagnostic. Its publishers are plain ones, not lifecycle publishers:
+    the status and /diagnostics must go out in every state, and a data sample is never dropped
+    on the way out (a lifecycle publisher drops it while inactive): what an inactive node
+    does not do, it does not do at its inputs. ``main`` (``run``) configures and activates the
+    node at once unless ``autostart`` is false; a rig or a user then drives it through the
+    lifecycle services.
 
     Diagnostics: one DiagnosticStatus on ``/diagnostics`` named after the node's fully
     qualified name (unique in the graph even with several rigs side by side; a node has one
@@ -177,6 +197,7 @@ class RigNode(Node):
         self.warned: set[str] = set()
         self.state = "idle"
         self.detail = ""
+        self.lifecycle = "unconfigured"  # the lifecycle state (as ``~/get_state`` labels it)
         self.extra: dict[str, Any] = {}  # e.g. the finished run's steps: in every status
         self.stopping: rclpy.task.Future | None = None  # completed by SIGINT/SIGTERM (_main)
         self.last_endpoints: dict | None = None  # the endpoints of the last status
@@ -185,6 +206,9 @@ class RigNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._check_parameters)
+        for service in self.services:
+            if service.srv_type is ChangeState:
+                service.callback = self._refuse_unregistered(service.callback)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wake = self.create_timer(0.25, self._tick, clock=steady)
         self._diagnose = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics,
@@ -270,6 +294,110 @@ class RigNode(Node):
 
     def validate(self, values: dict) -> None:
         """Raise ParameterError if this combination of parameter values is invalid."""
+
+    # -- life cycle
+
+    @property
+    def active(self) -> bool:
+        """Whether the node is in the lifecycle state ``active`` (it does its work)."""
+        return self.lifecycle == "active"
+
+    def _transition(self, name: str, work: Callable[[], None],
+                    goal: str) -> TransitionCallbackReturn:
+        """Run a transition's work; its refusal (an error of this package, a bad value) fails
+        the transition, logged and in the status, and the node stays where it was. The new
+        lifecycle state is reported at once (status and diagnostics); the node's own state
+        and detail are its work's (a plant stopped by deactivate says ``stopped``)."""
+        try:
+            work()
+        except (SmaError, ValueError) as error:
+            self.get_logger().error(f"{name} refused: {error}")
+            self.set_state(self.state, f"{name} refused: {error}")
+            return TransitionCallbackReturn.FAILURE
+        self.lifecycle = goal
+        self.publish_status()
+        self.publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _refuse_unregistered(self, change_state: Callable) -> Callable:
+        """``~/change_state`` that answers ``success: false`` to a transition the present state
+        does not have (activate before configure), as rclcpp does: this rclpy (Jazzy 7.1)
+        raises rcl's "Transition is not registered" out of the service callback instead,
+        which ends the node's spin and leaves the caller unanswered (ros2/rclpy#1209, fixed
+        upstream by ros2/rclpy#1319 the same way). rcl refuses such a transition before it
+        changes any state."""
+
+        def guarded(request, response):
+            try:
+                return change_state(request, response)
+            except RuntimeError as error:  # rclpy's RCLError
+                self.get_logger().error(f"transition {request.transition.id} "
+                                        f"{request.transition.label!r} refused in state "
+                                        f"{self.lifecycle}: {error}")
+                response.success = False
+                return response
+
+        return guarded
+
+    def on_configure(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        """configure: the parameters checked together (``validate``) and the step loaded."""
+
+        def work() -> None:
+            self.validate(self.current_values())
+            self.on_configure_node()
+
+        return self._transition("configure", work, "inactive")
+
+    def on_activate(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("activate", self.on_activate_node, "active")
+
+    def on_deactivate(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("deactivate", self.on_deactivate_node, "inactive")
+
+    def on_cleanup(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("cleanup", self.on_cleanup_node, "unconfigured")
+
+    def on_shutdown(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        if self.active:
+            self.on_deactivate_node()
+        self.lifecycle = "finalized"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, _state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition raised something unforeseen: back to unconfigured (configure again)."""
+        self.lifecycle = "unconfigured"
+        self.set_state("failed", "a lifecycle transition failed: configure the node again")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure_node(self) -> None:
+        """configure: load what the node's work needs (the step, the model); raise
+        ParameterError/SmaError to refuse."""
+
+    def on_activate_node(self) -> None:
+        """activate: start working."""
+
+    def on_deactivate_node(self) -> None:
+        """deactivate: stop (a run going ends)."""
+
+    def on_cleanup_node(self) -> None:
+        """cleanup: back to the state of a node just built."""
+
+    def refuse_unless_active(self, response, verb: str):
+        """A Trigger response refusing ``verb`` when the node is not active; None if it is."""
+        if self.active:
+            return None
+        response.success = False
+        response.message = (f"{verb} refused: the node is {self.lifecycle}; configure and "
+                            "activate it first (lifecycle ~/change_state)")
+        return response
+
+    def bring_up(self) -> None:
+        """configure and activate this node (``autostart``); SmaError naming the reason if a
+        transition is refused."""
+        for name, trigger in (("configure", self.trigger_configure),
+                              ("activate", self.trigger_activate)):
+            if trigger() != TransitionCallbackReturn.SUCCESS:
+                raise SmaError(self.detail or f"{name} refused")
 
     # -- data
 
@@ -392,13 +520,16 @@ class RigNode(Node):
             self.last_endpoints = self.endpoints()
         self.status_pub.publish(String(data=json.dumps(
             {"node": self.get_fully_qualified_name(), "state": self.state,
-             "detail": self.detail, **self.last_endpoints, **self.extra, **extra})))
+             "detail": self.detail, "lifecycle": self.lifecycle, **self.last_endpoints,
+             **self.extra, **extra})))
 
     # -- diagnostics
 
     def headline(self) -> str:
-        """The first words of the diagnostic message: the state and its detail."""
-        return f"{self.state}: {self.detail}" if self.detail else self.state
+        """The first words of the diagnostic message: the state and its detail (and the
+        lifecycle state, unless active)."""
+        state = self.state if self.active else f"{self.lifecycle}, {self.state}"
+        return f"{state}: {self.detail}" if self.detail else state
 
     def problems(self) -> list[str]:
         """What makes the status WARN, each in words ("3 currents clamped to the limits");
@@ -410,7 +541,8 @@ class RigNode(Node):
     def figures(self) -> dict[str, Any]:
         """The diagnostic key-values (None: not measured yet, left out); subclasses add
         theirs to these."""
-        return {"state": self.state, "detail": self.detail, "held back writes": self.held_back}
+        return {"lifecycle": self.lifecycle, "state": self.state, "detail": self.detail,
+                "held back writes": self.held_back}
 
     def failing(self) -> bool:
         """Whether the status is ERROR: the node failed (its state says so)."""
@@ -450,6 +582,14 @@ class RigNode(Node):
 
 
 EXECUTORS = ("single", "events")
+
+
+def declare_autostart(node: RigNode) -> bool:
+    """The ``autostart`` parameter of a node's executable: configure and activate at once (as
+    an unmanaged node), or wait unconfigured for a lifecycle manager (the rig, a user)."""
+    return node.declare("autostart", True, "configure and activate the node as it starts; "
+                        "false: it starts unconfigured and waits for its lifecycle services "
+                        "(~/change_state: configure, activate)", read_only=True)
 
 
 def make_executor(kind: str, context=None):
@@ -536,6 +676,8 @@ def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -
         executor = make_executor(node.declare(
             "executor", "single", "rclpy executor: single (SingleThreadedExecutor) or events "
             "(EventsExecutor, faster)", choices=EXECUTORS, read_only=True))
+        if declare_autostart(node):
+            node.bring_up()
         executor.add_node(node)
         while not stop.done() and rclpy.ok():
             # with no timeout the events executor never returns (nor serves services)
@@ -553,6 +695,8 @@ def run_task(node_class: Callable[..., RigNode],
     exits, what it published is delivered (``RigNode.deliver``) or a warning names the topics."""
 
     def body(node: RigNode, stop: rclpy.task.Future) -> int | None:
+        if declare_autostart(node):
+            node.bring_up()
         status = task(node, stop)
         late = [] if stop.done() else node.deliver()
         if stop.done():  # a signal: 130 / 143, as every command

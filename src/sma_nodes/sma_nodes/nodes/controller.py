@@ -54,16 +54,7 @@ class ControllerNode(RigNode):
                      "arrival)", 1e-5, 10.0)
         self.validate(self.current_values())
         self.mode = self.param("mode")
-        values = self.current_values()
-        model = ((config.wire_from(values), config.surface_from(values))
-                 if self.spec.uses_model else (None, None))
-        self.controller = Controller(config.controller_from(values),
-                                     config.limits_from(values), *model)
-        # load (or compile) the step now, before the node is up: neither a realtime deadline
-        # nor the plant's lockstep timeout (10 s by default) must wait for it at the first
-        # sample (a cold compile of the PID step took 56 s here under load; cached, 0.05 s)
-        Controller(config.controller_from(values), config.limits_from(values),
-                   *model).step(1.0, 0.5, 0)
+        self.controller: Controller | None = None  # built by configure
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.current_pub = self.create_publisher(Float64, topics.CURRENT, DATA_QOS)
         self.references: deque[float] = deque()
@@ -79,7 +70,38 @@ class ControllerNode(RigNode):
         self.samples = 0  # samples answered since the last reset
         self.replaced = 0  # lockstep: samples with a non-finite input, answered with 0 A
         self.dropped = 0  # realtime: non-finite inputs ignored
-        self.get_logger().info(f"controller ready ({self.mode}): {self.controller.params}")
+        self.get_logger().info(f"controller up ({self.mode}): {self.param('controller')}")
+
+    # -- life cycle
+
+    def on_configure_node(self) -> None:
+        """Load (or compile) the step now, before the node is active: neither a realtime
+        deadline nor the plant's lockstep timeout (10 s by default) must wait for it at the
+        first sample (a cold compile of the PID step took 56 s here under load; cached,
+        0.05 s)."""
+        values = self.current_values()
+        model = ((config.wire_from(values), config.surface_from(values))
+                 if self.spec.uses_model else (None, None))
+        self.controller = Controller(config.controller_from(values),
+                                     config.limits_from(values), *model)
+        Controller(config.controller_from(values), config.limits_from(values),
+                   *model).step(1.0, 0.5, 0)
+
+    def on_deactivate_node(self) -> None:
+        self.clear()
+
+    def on_cleanup_node(self) -> None:
+        self.clear()
+        self.controller = None
+
+    def clear(self) -> None:
+        """A fresh state: the controller's and the samples half received."""
+        if self.controller is not None:
+            self.controller.reset()
+        self.references.clear()
+        self.contractions.clear()
+        self.clock.clear()
+        self.samples = self.replaced = self.dropped = 0
 
     def validate(self, values: dict) -> None:
         config.controller_from(values)
@@ -89,16 +111,17 @@ class ControllerNode(RigNode):
             config.surface_from(values)
 
     def apply_parameters(self, _parameters: list[Parameter]) -> None:
+        if self.controller is None:  # unconfigured: configure takes the values
+            return
         values = self.current_values()
         self.controller.params = config.controller_from(values)
         self.controller.limits = config.limits_from(values)
 
     def on_reset(self, _request, response):
-        self.controller.reset()
-        self.references.clear()
-        self.contractions.clear()
-        self.clock.clear()
-        self.samples = self.replaced = self.dropped = 0
+        if self.controller is None:
+            response.success, response.message = False, "reset refused: configure it first"
+            return response
+        self.clear()
         self.set_state("idle", "reset")
         response.success = True
         response.message = f"controller reset: {self.controller.params}"
@@ -116,6 +139,8 @@ class ControllerNode(RigNode):
     def headline(self) -> str:
         """It has no running state (it answers whatever comes): its count says it."""
         state = "ready" if self.state == "idle" else self.state
+        if not self.active:
+            state = f"{self.lifecycle}, {state}"
         return f"{state}: {self.samples} samples answered since the last reset"
 
     def problems(self) -> list[str]:
@@ -134,14 +159,20 @@ class ControllerNode(RigNode):
                 "replaced inputs": self.replaced, "dropped inputs": self.dropped}
 
     def on_reference(self, raw: bytes) -> None:
+        if not self.active:  # inactive: inputs are ignored
+            return
         self.receive(self.references, "reference", float64_of(raw))
 
     def on_contraction(self, raw: bytes) -> None:
+        if not self.active:
+            return
         self.receive(self.contractions, "contraction", float64_of(raw))
         if self.mode == "realtime":
             self.realtime_step()
 
     def on_clock(self, raw: bytes) -> None:
+        if not self.active:
+            return
         self.clock.append(clock_ns_of(raw))
         self.answer()
 

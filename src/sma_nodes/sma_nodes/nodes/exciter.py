@@ -89,24 +89,39 @@ class ExciterNode(RigNode):
     def validate(self, values: dict) -> None:
         excitation_from(values)
 
-    def on_reset(self, _request, response):
+    def on_deactivate_node(self) -> None:
+        self.clear()
+
+    def on_cleanup_node(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
         self.clock.clear()
         self.references.clear()
         self.contractions.clear()
         self.started = None
+
+    def on_reset(self, _request, response):
+        self.clear()
         self.set_state("idle", "reset")
         response.success, response.message = True, f"exciter reset: {self.excitation}"
         return response
 
     def on_clock(self, raw: bytes) -> None:
+        if not self.active:  # inactive: inputs are ignored
+            return
         self.clock.append(clock_ns_of(raw))
         self.answer()
 
     def on_reference(self, raw: bytes) -> None:
+        if not self.active:  # inactive: inputs are ignored
+            return
         self.references.append(float64_of(raw))
         self.answer()
 
     def on_contraction(self, raw: bytes) -> None:
+        if not self.active:  # inactive: inputs are ignored
+            return
         if self.mode != "lockstep":
             if self.started is None:
                 self.started = time.monotonic_ns()
@@ -127,7 +142,7 @@ class ExciterNode(RigNode):
                 float(self.excitation.values(t_ns))))
 
     def realtime_step(self) -> None:
-        if self.started is not None:
+        if self.started is not None and self.active:
             t_ns = time.monotonic_ns() - self.started
             self.publish_data(self.current_pub, topics.float64_payload(
                 float(self.excitation.values(t_ns))))

@@ -60,11 +60,7 @@ class PlantNode(RigNode):
                      "before the run fails", *config.PEER_TIMEOUT_S)
         self.validate(self.current_values())
         self.mode = self.param("mode")
-        # load (or compile) the step now, before the node is up: neither a realtime deadline
-        # nor the controller's first answer must wait for it (a cold compile took ~1 min here
-        # under load; cached, ~0.1 s)
-        self.new_plant(self.current_values()).step(0.5, 1e-3)
-        self.plant = self.new_plant(self.current_values())
+        self.plant: Plant | None = None  # built by configure
         self.limits = config.limits_from(self.current_values())
         self.add_post_set_parameters_callback(
             lambda _p: setattr(self, "limits", config.limits_from(self.current_values())))
@@ -87,6 +83,25 @@ class PlantNode(RigNode):
         self.stats: PeriodStats | None = None
         self.summary: dict | None = None
         self.get_logger().info(f"plant ready ({self.mode})")
+
+    # -- life cycle
+
+    def on_configure_node(self) -> None:
+        """Load (or compile) the step now, before the node is active: neither a realtime
+        deadline nor the controller's first answer must wait for it (a cold compile took ~1 min
+        here under load; cached, ~0.1 s)."""
+        values = self.current_values()
+        self.new_plant(values).step(0.5, 1e-3)
+        self.plant = self.new_plant(values)
+        self.limits = config.limits_from(values)
+
+    def on_deactivate_node(self) -> None:
+        self.stop_run("idle", "stopped")
+
+    def on_cleanup_node(self) -> None:
+        self.stop_run("idle", "reset")
+        self.plant = None
+        self.current = 0.0
 
     def validate(self, values: dict) -> None:
         config.scheme_from(values).check_steps(config.reference_from(values))
@@ -121,6 +136,9 @@ class PlantNode(RigNode):
     # -- services
 
     def on_reset(self, _request, response):
+        if self.lifecycle == "unconfigured":
+            response.success, response.message = False, "reset refused: configure it first"
+            return response
         self.stop_run("idle", "reset")
         self.plant = self.new_plant(self.current_values())
         self.current = 0.0
@@ -134,6 +152,8 @@ class PlantNode(RigNode):
         return response
 
     def on_start(self, _request, response):
+        if self.refuse_unless_active(response, "start"):
+            return response
         if self.state == "running":
             response.success, response.message = False, "a run is already going"
             return response

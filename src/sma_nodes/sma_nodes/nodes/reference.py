@@ -69,6 +69,18 @@ class ReferenceNode(RigNode):
         self.r = self.reference.values(self.t_ns)
         self.k = 0
 
+    # -- life cycle
+
+    def on_configure_node(self) -> None:
+        self.rebuild()
+
+    def on_deactivate_node(self) -> None:
+        self.started = None  # realtime: stops publishing
+        self.k = 0
+
+    def on_cleanup_node(self) -> None:
+        self.on_deactivate_node()
+
     def on_reset(self, _request, response):
         self.started = None
         self.k = 0
@@ -77,6 +89,8 @@ class ReferenceNode(RigNode):
         return response
 
     def on_start(self, _request, response):
+        if self.refuse_unless_active(response, "start"):
+            return response
         self.started = time.monotonic_ns()
         self.published = 0
         self.set_state("running", "started")
@@ -84,6 +98,8 @@ class ReferenceNode(RigNode):
         return response
 
     def on_clock(self, raw: bytes) -> None:
+        if not self.active:  # inactive: /clock is not followed
+            return
         t_ns = clock_ns_of(raw)
         k = self.k
         if k >= len(self.t_ns) or t_ns != self.t_ns[k]:
@@ -99,7 +115,7 @@ class ReferenceNode(RigNode):
         self.k = k + 1
 
     def realtime_step(self) -> None:
-        if self.started is not None:
+        if self.started is not None and self.active:
             t_ns = time.monotonic_ns() - self.started
             self.publish_data(self.pub, topics.float64_payload(float(self.reference.values(t_ns))))
             self.published += 1

@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -154,7 +156,9 @@ class Rig:
         in this process instead); ``controller_module`` plays the controller."""
         for name in self.nodes:
             module = controller_module if controller_module and name == "controller" else name
-            self._spawn(name, {**parameters[name], "executor": executor}, module)
+            # unconfigured: the client configures and activates it (lifecycle services)
+            self._spawn(name, {**parameters[name], "executor": executor, "autostart": False},
+                        module)
 
     def _spawn(self, name: str, parameters: dict, module: str | None = None) -> None:
         command = [sys.executable, "-m", "sma_nodes", module or name, "--ros-args",
@@ -296,6 +300,9 @@ def readers_matched(statuses) -> bool:
 
 RESEND_S = 5.0  # a service request of an idempotent verb unanswered this long is sent again
 IDEMPOTENT_VERBS = ("reset", "stop")
+# the transitions that bring a node up: (transition, the state it starts from, its goal)
+BRING_UP = ((Transition.TRANSITION_CONFIGURE, "unconfigured", "inactive"),
+            (Transition.TRANSITION_ACTIVATE, "inactive", "active"))
 
 
 class RigClient:
@@ -318,6 +325,11 @@ class RigClient:
         self.services = {(name, verb): self.node.create_client(Trigger, f"{name}/{verb}")
                          for name in rig.nodes for verb in ("reset", "start")
                          if verb == "reset" or name != "controller"}
+        # the standard lifecycle services of every node the rig runs (``bring_up``)
+        self.lifecycle = {name: (self.node.create_client(ChangeState, f"{name}/change_state"),
+                                 self.node.create_client(GetState, f"{name}/get_state"))
+                          for name in rig.nodes}
+        self.up: set[str] = set()  # the nodes known to be active
         if rig.live is not None:  # /diagnostics, if anything publishes it
             self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                           rig.live.write_diagnostics, 10, raw=True)
@@ -382,7 +394,70 @@ class RigClient:
         if self.status[name]["state"] in ("done", "failed") and not self.wake.done():
             self.wake.set_result(True)
 
+    def lifecycle_state(self, name: str) -> str:
+        """The lifecycle state of node ``name`` (``~/get_state``), e.g. ``unconfigured``."""
+        get = self.lifecycle[name][1]
+        self.spin(get.service_is_ready, f"the {name} node's lifecycle services",
+                  self.rig.ready_timeout)
+        return self.answered(lambda: get.call_async(GetState.Request()),
+                             f"the {name} node's lifecycle state", True).current_state.label
+
+    def bring_up(self) -> None:
+        """Configure, then activate, every node of the rig not active yet, through the standard
+        lifecycle services (``lifecycle_msgs``): nodes this rig started come up unconfigured
+        (``autostart:=false``), nodes started by hand (attached) in whatever state they are.
+        The requests of a phase go to every node before any answer is awaited: the nodes
+        load their steps side by side. A request unanswered for RESEND_S is checked against
+        the node's state and sent again only if the node has not made the transition (a
+        response can be lost while the service has not matched this client's reader)."""
+        names = [name for name in self.rig.nodes if name not in self.up]
+        states = {name: self.lifecycle_state(name) for name in names}
+        for transition, start, goal in BRING_UP:
+            pending = {name: self.request(name, transition)
+                       for name in names if states[name] == start}
+            for name, future in pending.items():
+                states[name] = self.transition(name, transition, start, goal, future)
+        for name in names:
+            if states[name] != "active":
+                raise SmaError(f"the {name} node is {states[name]}: it cannot be activated "
+                               "(lifecycle: shut down nodes are not brought back)")
+            self.up.add(name)
+
+    def request(self, name: str, transition: int):
+        change = self.lifecycle[name][0]
+        self.spin(change.service_is_ready, f"the {name} node's lifecycle services",
+                  self.rig.ready_timeout)
+        return change.call_async(ChangeState.Request(transition=Transition(id=transition)))
+
+    def transition(self, name: str, transition: int, start: str, goal: str, future) -> str:
+        """Wait for the answer to ``future`` (a ChangeState request); the goal state, or
+        SmaError with the reason the node's status gives for a refusal."""
+        deadline = time.monotonic() + self.rig.ready_timeout
+        label = {Transition.TRANSITION_CONFIGURE: "configure",
+                 Transition.TRANSITION_ACTIVATE: "activate"}[transition]
+        while True:
+            try:
+                self.spin(future.done, f"the {name} node to {label}",
+                          max(min(deadline - time.monotonic(), RESEND_S), 0.0))
+            except PeerTimeout:
+                if time.monotonic() >= deadline:
+                    raise PeerTimeout(f"timed out after {self.rig.ready_timeout:g} s waiting "
+                                      f"for the {name} node to {label}") from None
+            if future.done():
+                if future.result().success:
+                    return goal
+                detail = self.status.get(name, {}).get("detail", "")
+                raise SmaError(f"the {name} node refused to {label}"
+                               + (f": {detail}" if "refused" in detail else ""))
+            state = self.lifecycle_state(name)
+            if state == goal:
+                return goal
+            if state == start and not future.done():
+                future = self.request(name, transition)
+
     def call(self, name: str, verb: str) -> str:
+        if name in self.lifecycle and name not in self.up:
+            self.bring_up()
         client = self.services[(name, verb)]
         self.spin(client.service_is_ready, f"the {name} node's {verb} service",
                   self.rig.ready_timeout)
@@ -483,6 +558,7 @@ class RigClient:
                 cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
             # its failures are raised by the rig (one line); its progress is not news
             self.recorder.get_logger().set_level(LoggingSeverity.FATAL)
+            self.recorder.bring_up()  # in this process: configured and activated at once
             self.executor.add_node(self.recorder)
         else:
             self.recorder.begin(str(bag), self.describe(params))
