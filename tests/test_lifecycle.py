@@ -16,7 +16,7 @@
 come up unconfigured; a plain rclpy client (no class of this package, as ``ros2 lifecycle``
 would be) drives them through the standard ``lifecycle_msgs`` services, the standard machinery
 refuses a transition the state does not allow, /diagnostics reports the lifecycle state, and
-the run then equals the in-process core."""
+the run then equals the in-process core; a rig attached to such nodes brings them up itself."""
 
 from __future__ import annotations
 
@@ -169,3 +169,24 @@ def test_hand_started_nodes_are_configured_and_activated_through_lifecycle_servi
     assert not transition("plant", Transition.TRANSITION_DEACTIVATE)  # not from unconfigured
     for name in NODES:
         assert nodes[name].process.poll() is None, nodes[name].text()
+
+
+def test_an_attached_rig_brings_unconfigured_nodes_up_through_their_lifecycle_services(
+        domain, start_node):
+    """Nodes started by hand with ``autostart:=false``: the runner configures and activates
+    them (``RigClient.bring_up``, lifecycle_msgs/ChangeState) and its run equals the core."""
+    from sma_nodes.ros.rig import Rig
+
+    parameters = node_parameters(CONFIG)
+    namespace = "/managed_rig"
+    for name in NODES:
+        start_node(name, {**parameters[name], "autostart": False}, namespace=namespace)
+    with Rig(CONFIG, namespace=namespace, spawn=False, timeout=60.0) as rig:
+        graph = rig.run()
+        assert all(rig.client.status[n]["lifecycle"] == "active" for n in NODES)
+    local = simulate(CONFIG, keep_trajectory=True)
+    np.testing.assert_array_equal(graph.trajectory.t_ns, local.trajectory.t_ns)
+    for name in ("reference", "contraction", "temperature", "current"):
+        np.testing.assert_allclose(getattr(graph.trajectory, name),
+                                   getattr(local.trajectory, name), rtol=0, atol=1e-12)
+    assert graph.costs.j1 == pytest.approx(local.costs.j1, rel=1e-12)
