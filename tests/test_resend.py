@@ -23,10 +23,17 @@ def copies():
     return sent, send
 
 
+def stub(spin, ready_timeout: float) -> SimpleNamespace:
+    """A RigClient's waits without ROS: ``spin`` as given, ``await_answer`` the real one."""
+    client = SimpleNamespace(spin=spin, rig=SimpleNamespace(ready_timeout=ready_timeout))
+    client.await_answer = lambda *args: RigClient.await_answer(client, *args)
+    return client
+
+
 def test_a_resent_request_waits_for_the_answer_to_its_last_copy():
     sent, send = copies()
 
-    def spin(until, what, timeout):
+    def spin(until, what, timeout, future=None):
         """One wait of the client, which ends as soon as ``until()`` holds: the first copy's
         answer comes late, only once a second copy has been sent (a lost, then repaired,
         answer); the service then answers every copy in the order sent."""
@@ -39,7 +46,7 @@ def test_a_resent_request_waits_for_the_answer_to_its_last_copy():
         if not until():
             raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
 
-    client = SimpleNamespace(spin=spin, rig=SimpleNamespace(ready_timeout=60.0))
+    client = stub(spin, 60.0)
     result = RigClient.answered(client, send, "the controller to answer reset", resend=True)
     assert len(sent) == 2 and all(f.done() for f in sent)  # no copy still to be served
     assert result == "answer to copy 2"
@@ -48,10 +55,10 @@ def test_a_resent_request_waits_for_the_answer_to_its_last_copy():
 def test_a_request_not_resent_is_sent_once():
     sent, send = copies()
 
-    def spin(until, what, timeout):
+    def spin(until, what, timeout, future=None):
         raise PeerTimeout(f"timed out after {timeout:g} s waiting for {what}")
 
-    client = SimpleNamespace(spin=spin, rig=SimpleNamespace(ready_timeout=1.0))
+    client = stub(spin, 1.0)
     with pytest.raises(PeerTimeout, match=r"^timed out after 1 s waiting for the plant to "
                                           r"answer start$"):
         RigClient.answered(client, send, "the plant to answer start", resend=False)
