@@ -61,7 +61,8 @@ def test_rosbag2_conventions(tmp_path):
     bag = info["rosbag2_bagfile_information"]
     assert bag["storage_identifier"] == "mcap" and bag["relative_file_paths"] == ["run_0.mcap"]
     names = {t["topic_metadata"]["name"]: t for t in bag["topics_with_message_count"]}
-    assert set(names) == {"/clock", "/reference", "/current", "/contraction", "/temperature"}
+    assert set(names) == {"/clock", "/reference", "/current", "/contraction", "/temperature",
+                          "/wire/contraction", "/wire/temperature", "/wire/current"}
     assert all(t["message_count"] == 2 * 2 * 1300 + 1 for t in names.values())
     with open(tmp_path / "run" / "run_0.mcap", "rb") as handle:
         reader = make_reader(handle)

@@ -57,11 +57,15 @@ def serialize(kind: str, value) -> bytes:
 
 
 def write_rosbags(path, trajectory, namespace="/lab/rig_a", storage=StoragePlugin.MCAP,
-                  clock=True, stamps=None, compression=CompressionMode.NONE, steps=None):
+                  clock=True, stamps=None, compression=CompressionMode.NONE, steps=None,
+                  wire=False):
     """The run as a bag written by rosbags: topics under ``namespace``, no run record;
-    ``stamps`` maps a topic to its log times (default: the sim time of each step)."""
+    ``stamps`` maps a topic to its log times (default: the sim time of each step); ``wire``:
+    the wire's true state too (``wire/*``, as our rig records it; another rig has none)."""
     chosen = slice(None) if steps is None else steps
-    series = {name: getattr(trajectory, name)[chosen] for name in SIGNALS}
+    names = [*SIGNALS, *(topics.WIRE_SIGNALS if wire else ())]
+    series = {name: (trajectory.wire(name.removeprefix("wire/")) if name.startswith("wire/")
+                     else getattr(trajectory, name))[chosen] for name in names}
     grid = trajectory.t_ns[chosen]
     rows = []
     writer = Writer(path, version=9, storage_plugin=storage)
@@ -72,7 +76,7 @@ def write_rosbags(path, trajectory, namespace="/lab/rig_a", storage=StoragePlugi
             connection = writer.add_connection("/clock", topics.CLOCK_TYPE, typestore=TYPESTORE,
                                                offered_qos_profiles=[RIG_QOS])
             rows += [(t, 0, connection, serialize(topics.CLOCK_TYPE, t)) for t in grid.tolist()]
-        for order, name in enumerate(SIGNALS, start=1):
+        for order, name in enumerate(names, start=1):
             connection = writer.add_connection(f"{namespace}/{name}", topics.FLOAT64,
                                                typestore=TYPESTORE,
                                                offered_qos_profiles=[RIG_QOS])
@@ -98,7 +102,7 @@ def test_metadata_equals_what_rosbags_writes_for_the_same_topics_and_qos(tmp_pat
     ours = tmp_path / "ours"
     with BagWriter(ours, CONFIG, namespace="/lab/rig_a") as writer:
         writer.write_chunk(run.trajectory)
-    theirs = write_rosbags(tmp_path / "theirs", run.trajectory)
+    theirs = write_rosbags(tmp_path / "theirs", run.trajectory, wire=True)
     mine = yaml.safe_load((ours / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     other = yaml.safe_load((theirs / "metadata.yaml").read_text())[
         "rosbag2_bagfile_information"]
@@ -152,7 +156,7 @@ def test_mcap_has_the_rosbag2_record_and_channel_hashes_and_two_readers_agree(tm
             TYPESTORE.deserialize_cdr(raw, connection.msgtype)
     ours = {t: c.count() for t, c in read_bag(bag).channels.items()}
     assert mcap_counts == rosbags_counts == ours == counts
-    assert sum(counts.values()) == 5 * len(run.trajectory)
+    assert sum(counts.values()) == len(topics.RECORDED) * len(run.trajectory)
 
 
 def test_rclpy_reports_the_type_hashes_we_write(ros):
@@ -238,7 +242,7 @@ def test_split_bag_reads_every_file(tmp_path, run):
     (bag / "metadata.yaml").write_text(yaml.safe_dump(info))
     assert read_bag(bag).topic("contraction").count() == len(run.trajectory)
     with Reader(bag) as reader:  # rosbags agrees that this is one bag
-        assert sum(1 for _ in reader.messages()) == 5 * len(run.trajectory)
+        assert sum(1 for _ in reader.messages()) == 5 * len(run.trajectory)  # no wire/*
     result = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
     assert_costs(result, run.costs, 1e-9)
     assert result["inferred"]["files"] == 2
@@ -309,7 +313,7 @@ if int(sys.argv[2]) < 0:  # before the first chunk: a header and nothing else
 written = [0]
 def sink(part):
     writer.write_chunk(part)
-    written[0] += 5 * len(part)
+    written[0] += 8 * len(part)  # the 8 recorded topics
     if written[0] > int(sys.argv[2]):
         print(written[0], flush=True)
         os.kill(os.getpid(), signal.SIGKILL)  # no summary, no footer, no metadata.yaml
@@ -317,7 +321,7 @@ simulate(config, sink=sink, chunk_steps=97)
 """
 
 
-@pytest.mark.parametrize("kill_after", [-1, 3000, 12000])
+@pytest.mark.parametrize("kill_after", [-1, 4800, 19200])  # 8 messages a step
 def test_killed_recorder_bag_is_recovered_losing_at_most_the_chunk_being_written(tmp_path,
                                                                                  kill_after):
     from mcap.reader import make_reader

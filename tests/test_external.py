@@ -141,6 +141,43 @@ def test_a_foreign_pid_scores_as_the_in_process_pid_live_and_from_its_bag(foreig
     assert all(str(SCRIPT) in p for p in processes_under(namespace))  # ... and only it
 
 
+def test_a_foreign_controller_meets_the_imperfect_bench_and_sees_only_its_sensors(
+        foreign, namespace, tmp_path):
+    """Issue 27, item 5: the plant's sensors and driver stand between any controller and the
+    wire; the foreign PID's answers are the PID of what the sensors gave, not of the wire."""
+    from sma_nodes.core.bench import Actuator, BenchSetup, Sensors
+    from sma_nodes.core.model import Controller
+
+    foreign(**gains_parameters(GAINS))
+    bag = tmp_path / "bench"
+    bench = ["--sensor-noise", "0.05", "--sensor-quantum", "0.01", "--current-delay", "2",
+             "--temperature-noise", "0.5", "--noise-seed", "5"]
+    live = json.loads(sma_rig("rig", "--controller", "external", "--namespace", namespace,
+                              *RUN, *bench, "--bag", str(bag), "--json", "--timeout",
+                              "30").stdout)
+    setup = BenchSetup(Sensors(noise=0.05, quantum=0.01, t_noise=0.5, seed=5),
+                       Actuator(delay=2))
+    local = simulate(RunConfig(SquareWave(0.25, 1), GAINS, bench=setup)).summary()
+    offline = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
+    for key in ("j1", "j2", "j3"):
+        assert live[key] == pytest.approx(local[key], rel=1e-9, abs=1e-12), key
+        assert offline[key] == pytest.approx(local[key], rel=1e-9, abs=1e-12), key
+    recorded = read_bag(bag)
+    t = recorded.find("reference").times()  # grid stamps: the sim time of each sample
+    r = recorded.find("reference").values()
+    seen = recorded.find("contraction").values()
+    true = recorded.find("wire/contraction").values()
+    answered = recorded.find("current").values()
+    assert (seen - true).std() > 0.04  # the sensors are not the wire
+    ours, on_the_wire = Controller(GAINS), Controller(GAINS)
+    mine = [ours.step(a, b, int(c)) for a, b, c in zip(r, seen, t, strict=True)]
+    ideal = [on_the_wire.step(a, b, int(c)) for a, b, c in zip(r, true, t, strict=True)]
+    np.testing.assert_allclose(answered, mine, rtol=0, atol=1e-9)
+    assert np.abs(answered - np.array(ideal)).max() > 0.1
+    flowing = recorded.find("wire/current").values()
+    assert np.array_equal(flowing[2:], answered[:-2]) and (flowing[:2] == 0.0).all()
+
+
 def test_the_rig_sets_the_foreign_parameters_and_each_run_equals_the_core(foreign, namespace,
                                                                          ros):
     from diagnostic_msgs.msg import DiagnosticStatus

@@ -170,7 +170,7 @@ def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
         assert summary["inferred"]["partial"].startswith("a run stopped at t = ")
         assert summary["inferred"]["partial"].endswith(
             f"its {cycles} whole cycle(s), the first {cycles * steps_per_cycle + 1} of "
-            f"{min(recorded, read_bag(bag).topic('contraction').count())} samples "
+            f"{min(recorded, read_bag(bag).topic('wire/contraction').count())} samples "
             "(the run record's run had 8)")
         alone = simulate(RunConfig(SquareWave(0.25, cycles))).costs
         for name in ("j1", "j2", "j3"):

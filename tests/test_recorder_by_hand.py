@@ -102,7 +102,8 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
         assert scored[key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
     assert scored["samples"] == samples and scored["inferred"]["stamping"] == "grid"
     assert scored["inferred"]["reference_source"] == "run record"
-    assert scored["inferred"]["topics"]["contraction"] == f"{NAMESPACE}/contraction"
+    # scored on the wire's true contraction (docs/bench.md), which the plant publishes too
+    assert scored["inferred"]["topics"]["contraction"] == f"{NAMESPACE}/wire/contraction"
     assert scored["run_record"] == json.loads(json.dumps(config.describe()))
     # written as Jazzy's rosbag2 writes it: the hashes and QoS lists rosbags computes/reads
     from rosbags.rosbag2 import Reader
@@ -112,7 +113,8 @@ def test_hand_started_rig_is_recorded_and_scored_like_the_in_process_run(ros, st
     with Reader(bag) as reader:
         assert {c.topic for c in reader.connections} == {
             "/clock", *(f"{NAMESPACE}/{n}" for n in ("reference", "current", "contraction",
-                                                     "temperature"))}
+                                                     "temperature", "wire/contraction",
+                                                     "wire/temperature", "wire/current"))}
         for connection in reader.connections:
             assert connection.digest == store.hash_rihs01(connection.msgtype)
             assert connection.ext.offered_qos_profiles[0].reliability.name == "RELIABLE"

@@ -37,12 +37,38 @@ REFERENCE = "reference"  # mm, reference generator -> controller
 CURRENT = "current"  # A, controller -> plant
 CONTRACTION = "contraction"  # mm, plant -> controller
 TEMPERATURE = "temperature"  # °C, plant
+# the wire's true state, published by the plant beside what its sensors give on contraction and
+# temperature (core.bench): a controller subscribes to the sensors only
+WIRE_CONTRACTION = "wire/contraction"  # mm, the true contraction
+WIRE_TEMPERATURE = "wire/temperature"  # °C, the true temperature
+WIRE_CURRENT = "wire/current"  # A, the current that flows (after the driver's imperfections)
 CLOCK = "/clock"  # sim time, published by the plant in lockstep mode
 FOREIGN_NAMESPACE = "/rig"  # where --controller external looks for a foreign controller node
 DIAGNOSTICS = "/diagnostics"  # every node's health (diagnostic_msgs): absolute, as tools expect
 
 SIGNALS = {REFERENCE: FLOAT64, CURRENT: FLOAT64, CONTRACTION: FLOAT64, TEMPERATURE: FLOAT64}
-RECORDED = {CLOCK: CLOCK_TYPE, **SIGNALS}
+WIRE_SIGNALS = {WIRE_CONTRACTION: FLOAT64, WIRE_TEMPERATURE: FLOAT64, WIRE_CURRENT: FLOAT64}
+RECORDED = {CLOCK: CLOCK_TYPE, **SIGNALS, **WIRE_SIGNALS}
+
+
+def rig_key(topic: str) -> str:
+    """The rig topic a topic name under any namespace is: ``wire/contraction`` for
+    ``/rig/wire/contraction``, else its last name component (``contraction``, ``clock``)."""
+    parts = topic.strip("/").split("/")
+    wire = "/".join(parts[-2:])
+    return wire if wire in WIRE_SIGNALS else parts[-1]
+
+
+def matches(topic: str, key: str) -> bool:
+    """Whether ``topic`` (any namespace) is rig topic ``key``: its last name components are
+    ``key``'s, and ``contraction`` is not ``wire/contraction`` (the wire's true one)."""
+    parts = topic.strip("/").split("/")
+    want = key.strip("/").split("/")
+    if parts[-len(want):] != want:
+        return False
+    return not (len(want) == 1 and len(parts) > 1 and parts[-2] == "wire"
+                and f"wire/{want[0]}" in WIRE_SIGNALS)
+
 
 # QoS of the rig's data topics (and of /clock): the single definition, used by every node and
 # written into bags as the offered QoS profile.

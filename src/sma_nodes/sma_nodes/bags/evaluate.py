@@ -26,6 +26,7 @@ from sma_nodes import topics
 from sma_nodes.bags.metadata import RECOVERED_METADATA
 from sma_nodes.bags.reader import Bag, read_bag
 from sma_nodes.core import Costs, SquareWave, Step, compute_costs, reference_from_dict
+from sma_nodes.core.bench import SCORES
 from sma_nodes.core.response import step_response
 from sma_nodes.errors import BagError, SmaError
 
@@ -153,10 +154,23 @@ def _cut_short(bag: Bag, record: dict | None, t_ref: np.ndarray) -> str | None:
     return None
 
 
+def _recorded_score(record: dict | None) -> str:
+    """The run record's ``score`` (``wire`` if it has none: a perfect bench's record)."""
+    sensors = ((record or {}).get("bench") or {}).get("sensors") or {}
+    return sensors.get("score", "wire")
+
+
+def _has(bag: Bag, key: str, namespace: str | None) -> bool:
+    if namespace is not None:
+        channel = bag.channels.get(topics.resolve(namespace, key))
+        return channel is not None and channel.count() > 0
+    return any(topics.matches(t, key) and c.count() for t, c in bag.channels.items())
+
+
 def evaluate_bag(path: str | Path, namespace: str | None = None,
                  reference_topic: str | None = None, contraction_topic: str | None = None,
                  frequency: float | None = None, cycles: int | None = None,
-                 amplitude: float | None = None) -> Evaluation:
+                 amplitude: float | None = None, score: str | None = None) -> Evaluation:
     """J1, J2, J3 of a recorded run, from the bag alone - any rig's bag.
 
     Topics are found under any namespace (or the given one). The reference is, in this order,
@@ -166,14 +180,26 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
     ``reference`` and ``contraction`` log times equal: sim time) are scored exactly; bags
     stamped at receipt (jitter, an epoch offset, no /clock) pair the k-th message of each topic
     and are scored on the reference's stamps from its first one, re-timed piecewise linearly so
-    that each switch sample falls on its switch time."""
+    that each switch sample falls on its switch time.
+
+    The contraction scored is the wire's true one (``wire/contraction``) when the bag has it,
+    unless ``score`` (else the run record's ``score``) is ``measured``: then what the sensor
+    gave (``contraction``); a bag without ``wire/contraction`` is scored on ``contraction``."""
     bag = read_bag(path)
     record = bag.run_record()
     if RECOVERED_METADATA in bag.metadata and not any(c.count() for c in bag.channels.values()):
         raise BagError(f"{bag.path}: the recovered bag holds no message (its recorder died "
                        "before it completed a chunk): nothing to score")
     target = bag.find(topics.REFERENCE, namespace, reference_topic)
-    measured = bag.find(topics.CONTRACTION, namespace, contraction_topic)
+    if score is None:
+        score = _recorded_score(record)
+    if score not in SCORES:
+        raise BagError(f"score = {score!r}: must be one of {list(SCORES)}")
+    key = topics.CONTRACTION
+    if contraction_topic is None and score == "wire" and _has(bag, topics.WIRE_CONTRACTION,
+                                                              namespace):
+        key = topics.WIRE_CONTRACTION
+    measured = bag.find(key, namespace, contraction_topic)
     t_ref, r = target.times(), target.values()
     t_y, y = measured.times(), measured.values()
     if not len(t_ref) or not len(t_y):
@@ -256,6 +282,10 @@ def evaluate_bag(path: str | Path, namespace: str | None = None,
         "run_record": record is not None,
         "switch_samples": "on the switch times" if exact else "re-timed onto the switch times",
     }
+    if key == topics.WIRE_CONTRACTION:
+        inferred["scored"] = "the wire's true contraction"
+    elif score == "measured":
+        inferred["scored"] = "the measured contraction"
     if partial is not None:
         inferred["partial"] = partial
     if not exact:

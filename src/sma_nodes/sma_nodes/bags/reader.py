@@ -133,7 +133,7 @@ class Bag:
         """The channel of rig topic ``key`` (matched on the last name component)."""
         name = key.strip("/")
         found = [c for t, c in self.channels.items()
-                 if t.rstrip("/").split("/")[-1] == name and c.count()]
+                 if topics.matches(t, name) and c.count()]
         if not found:
             present = sorted(t for t, c in self.channels.items() if c.count())
             raise BagError(f"{self.path}: no topic '{name}' with messages in the bag "

@@ -46,7 +46,7 @@ def _bag_folder(path: Path) -> Path:
 def _matches(topic: str, key: str, namespace: str | None) -> bool:
     if namespace is not None:
         return topic == topics.resolve(namespace, key)
-    return topic.rstrip("/").split("/")[-1] == key
+    return topics.matches(topic, key)
 
 
 def read_signals(path: str | Path, namespace: str | None = None,

@@ -160,12 +160,16 @@ class BagWriter:
 
     def write_chunk(self, part) -> None:
         """Samples of a run (a ``Trajectory``): per step clock, contraction, temperature,
-        reference, current, all at the step's sim time."""
+        reference, current and the wire's true contraction, temperature and current, all at
+        the step's sim time."""
         payloads = {topics.CLOCK: encode_clock(part.t_ns),
                     topics.CONTRACTION: encode_float64(part.contraction),
                     topics.TEMPERATURE: encode_float64(part.temperature),
                     topics.REFERENCE: encode_float64(part.reference),
-                    topics.CURRENT: encode_float64(part.current)}
+                    topics.CURRENT: encode_float64(part.current),
+                    topics.WIRE_CONTRACTION: encode_float64(part.wire("contraction")),
+                    topics.WIRE_TEMPERATURE: encode_float64(part.wire("temperature")),
+                    topics.WIRE_CURRENT: encode_float64(part.wire("current"))}
         order = list(payloads)
         for k, t in enumerate(part.t_ns.tolist()):
             for key in order:

@@ -111,7 +111,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                            reference_topic=args.reference_topic,
                            contraction_topic=args.contraction_topic,
                            frequency=args.frequency, cycles=args.cycles,
-                           amplitude=args.amplitude)
+                           amplitude=args.amplitude, score=args.score)
     print_json(summary) if args.json else print(fmt.format_evaluation(summary))
     return 0
 

@@ -27,10 +27,12 @@ import re
 from sma_nodes import topics
 from sma_nodes.app.robust import AGGREGATES, RISKS
 from sma_nodes.core import controllers
+from sma_nodes.core.bench import GROUPS, SCORES
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.identify import DEFAULT_FIT, FITTABLE, GRIDS, Noise
 from sma_nodes.core.optimise import BUDGETS, DEFAULT_METHOD, METHODS
 from sma_nodes.core.response import REQUIRABLE
+from sma_nodes.core.schema import specs
 from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import ParameterError
 from sma_nodes.nodes.config import LIMITS, REFERENCE, SCHEME, SURFACE, WIRE
@@ -176,6 +178,10 @@ def add_run_arguments(parser: argparse.ArgumentParser, gains: bool = True) -> No
     for spec in (*WIRE, *SURFACE):
         _spec_option(model, spec, *(("--latent-heat",) if spec.name == "wire.latent_heat"
                                     else ()))
+    for name, cls in GROUPS.items():  # the bench's imperfections (docs/bench.md), all off
+        group = parser.add_argument_group(f"bench: {name} (docs/bench.md; default: perfect)")
+        for spec in specs(cls):
+            _spec_option(group, spec)
     control = parser.add_argument_group("controller (sma-rig controllers lists them)")
     control.add_argument("--controller", default="pid", choices=(*controllers.names(), "external"),
                          help="controller plug-in (default pid); external: a node of yours "
@@ -335,7 +341,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--reference-topic", metavar="TOPIC", type=_topic,
                     help="default: */reference")
     ev.add_argument("--contraction-topic", metavar="TOPIC", type=_topic,
-                    help="default: */contraction")
+                    help="default: */wire/contraction if the bag has it, else */contraction")
+    ev.add_argument("--score", choices=SCORES, default=None,
+                    help="wire: the wire's true contraction (wire/contraction); measured: "
+                    "what the sensor gave (contraction); default: the run record's, else wire")
     wave = ev.add_argument_group("square wave (default: the run record, else recovered "
                                  "from the recorded reference)")
     wave.add_argument("--frequency", type=_real, help="Hz")

@@ -228,6 +228,14 @@ def plant_step(current, dt, rk4, w, p, plant, stairs, meta):
     Resistance by phase fraction (eq. 5.5-5.6) from the latest contraction, divided by y_max
     (B.1 divides by u_max - u_min instead). The Preisach model is fed once, after the step.
     """
+    return plant_advance(current, dt, rk4, w, w[W_TAMB], p, plant, stairs, meta)
+
+
+@_jit(cache=True, inline="always")
+def plant_advance(current, dt, rk4, w, t_ref, p, plant, stairs, meta):
+    """``plant_step`` with the Preisach input taken as ``T - t_ref``: the bench's ambient may
+    change (``w[W_TAMB]``, the heat balance's) while the transformation temperatures, which the
+    surface holds relative to the nominal ambient ``t_ref``, stay."""
     temperature = plant[0]
     fraction = plant[1] / w[W_YMAX]
     resistance = fraction * w[W_RA] + (1.0 - fraction) * w[W_RM]
@@ -240,10 +248,130 @@ def plant_step(current, dt, rk4, w, p, plant, stairs, meta):
         temperature += dt * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
     else:
         temperature += dt * heat_rate(temperature, current, resistance, heating, w)
-    y = preisach_update(temperature - w[W_TAMB], p, stairs, meta)
+    y = preisach_update(temperature - t_ref, p, stairs, meta)
     plant[0] = temperature
     plant[1] = y
     return y
+
+
+# -- the bench's imperfections (core/bench.py packs their constants and holds the state)
+
+# Indices into BenchSetup.packed(): per sensor (contraction at BP_SENSOR_Y, temperature at
+# BP_SENSOR_T) noise, quantum, bias, lag, delay; the driver; the environment's steps; the fault
+# times (ns, inf: never); where each delay line starts in the state array, and its size
+SENSOR_FIELDS = 5
+S_NOISE, S_QUANTUM, S_BIAS, S_LAG, S_DELAY = range(SENSOR_FIELDS)
+BP_SENSOR_Y, BP_SENSOR_T = 0, SENSOR_FIELDS
+(BP_A_DELAY, BP_A_QUANTUM, BP_A_SLEW, BP_A_LAG, BP_T_REF, BP_AMBIENT, BP_AMBIENT_AT, BP_HA,
+ BP_HA_AT, BP_FREEZE_AT, BP_OFFSET_AT, BP_OFFSET, BP_DROPOUT_AT, BP_DROPOUT_END, BP_BREAK_AT,
+ BP_STUCK_AT, BP_OPEN_AT, BP_RING_Y, BP_RING_T, BP_RING_C,
+ BP_STATE_SIZE) = range(2 * SENSOR_FIELDS, 2 * SENSOR_FIELDS + 21)
+BP_SIZE = BP_STATE_SIZE + 1
+# Slots of the bench's state array: sample count, each sensor's lag state and last output, the
+# wire's true outputs, the driver's filter state and the current that flowed last, the stuck
+# current (NaN until stuck); the delay lines follow from BS_RINGS
+(BS_K, BS_LAG_Y, BS_LAG_T, BS_OUT_Y, BS_OUT_T, BS_TRUE_Y, BS_TRUE_T, BS_FILTER, BS_CURRENT,
+ BS_STUCK, BS_RINGS) = range(11)
+
+
+@_jit(cache=True)
+def bench_environment(bp, t_ns, w):
+    """The ambient and convection steps due at ``t_ns``, written into the wire's constants."""
+    if t_ns >= bp[BP_AMBIENT_AT]:
+        w[W_TAMB] = bp[BP_AMBIENT]
+    if t_ns >= bp[BP_HA_AT]:
+        w[W_HA] = bp[BP_HA]
+
+
+@_jit(cache=True)
+def _quantise(value, quantum):
+    if quantum > 0.0:
+        return quantum * math.floor(value / quantum + 0.5)
+    return value
+
+
+@_jit(cache=True)
+def _delayed(bs, ring, delay, k, value, initial):
+    """A delay line of ``delay`` whole samples (before sample 0 it held ``initial``)."""
+    n = delay + 1
+    if k == 0:
+        for i in range(n):
+            bs[ring + i] = initial
+    bs[ring + k % n] = value
+    return bs[ring + (k + 1) % n]
+
+
+@_jit(cache=True)
+def _sensor(bp, bs, base, slot, k, dt, x, noise):
+    """One sensor: first-order lag (exact for a signal held over dt; it starts at the first
+    value), delay, bias and noise; returns the value before quantisation and faults."""
+    lag = bp[base + S_LAG]
+    if k == 0 or lag == 0.0:
+        s = x
+    else:
+        s = bs[BS_LAG_Y + slot]
+        s += (1.0 - math.exp(-dt / lag)) * (x - s)
+    bs[BS_LAG_Y + slot] = s
+    ring = int(bp[BP_RING_Y + slot])
+    v = _delayed(bs, ring, int(bp[base + S_DELAY]), k, s, s)
+    return v + bp[base + S_BIAS] + bp[base + S_NOISE] * noise
+
+
+@_jit(cache=True)
+def bench_sense(bp, bs, t_ns, dt, y, temperature, noise_y, noise_t):
+    """The sensors at sample ``bs[BS_K]`` (time ``t_ns``, ``dt`` s after the sample before)
+    from the wire's state ``y``, ``temperature``: writes the true outputs (0 mm once the wire
+    is broken) and both sensors' values into ``bs``; returns the measured contraction. The
+    contraction sensor's offset jump comes before its quantisation; frozen or dropped out,
+    it holds its last value."""
+    k = int(bs[BS_K])
+    if t_ns >= bp[BP_BREAK_AT]:
+        y = 0.0
+    bs[BS_TRUE_Y] = y
+    bs[BS_TRUE_T] = temperature
+    v = _sensor(bp, bs, BP_SENSOR_Y, 0, k, dt, y, noise_y)
+    if t_ns >= bp[BP_OFFSET_AT]:
+        v += bp[BP_OFFSET]
+    v = _quantise(v, bp[BP_SENSOR_Y + S_QUANTUM])
+    held = t_ns >= bp[BP_FREEZE_AT] or bp[BP_DROPOUT_AT] <= t_ns < bp[BP_DROPOUT_END]
+    if held and k > 0:
+        v = bs[BS_OUT_Y]
+    bs[BS_OUT_Y] = v
+    u = _sensor(bp, bs, BP_SENSOR_T, 1, k, dt, temperature, noise_t)
+    bs[BS_OUT_T] = _quantise(u, bp[BP_SENSOR_T + S_QUANTUM])
+    return v
+
+
+@_jit(cache=True)
+def bench_actuate(bp, bs, t_ns, dt, command):
+    """The current that flows over the step of ``dt`` s from sample ``bs[BS_K]`` (time
+    ``t_ns``) for the controller's ``command``: delayed by whole samples (0 A before the first
+    command), DAC-quantised, then lagged and slew-limited (both from 0 A, over the step: the
+    value they reach at its end is held over it); stuck at the current that flowed last, or 0 A
+    once the circuit is open. Ends the sample (``bs[BS_K]`` + 1)."""
+    k = int(bs[BS_K])
+    if k == 0:
+        bs[BS_FILTER] = 0.0
+        bs[BS_CURRENT] = 0.0
+    u = _delayed(bs, int(bp[BP_RING_C]), int(bp[BP_A_DELAY]), k, command, 0.0)
+    u = _quantise(u, bp[BP_A_QUANTUM])
+    previous = bs[BS_FILTER]
+    lag = bp[BP_A_LAG]
+    if lag > 0.0:
+        u = previous + (1.0 - math.exp(-dt / lag)) * (u - previous)
+    slew = bp[BP_A_SLEW]
+    if slew > 0.0:
+        u = min(max(u, previous - slew * dt), previous + slew * dt)
+    bs[BS_FILTER] = u
+    if t_ns >= bp[BP_STUCK_AT]:
+        if math.isnan(bs[BS_STUCK]):
+            bs[BS_STUCK] = bs[BS_CURRENT]
+        u = bs[BS_STUCK]
+    if t_ns >= bp[BP_OPEN_AT]:
+        u = 0.0
+    bs[BS_CURRENT] = u
+    bs[BS_K] = k + 1
+    return u
 
 
 def _run_steps(step, cparams, cstate, limits, t_ns, reference, rk4, w, p, plant, stairs, meta,

@@ -110,16 +110,21 @@ class Plant:
     def contraction(self) -> float:
         return float(self.state[1])
 
-    def step(self, current: float, dt: float, rk4: bool = False) -> float:
-        """Hold ``current`` (A) for ``dt`` (s); return the new contraction (mm)."""
+    def step(self, current: float, dt: float, rk4: bool = False,
+             t_ref: float | None = None) -> float:
+        """Hold ``current`` (A) for ``dt`` (s); return the new contraction (mm). ``t_ref``: the
+        temperature the Preisach input is taken from, if not the ambient (``core.bench``)."""
         if not math.isfinite(current) or current < 0.0:
             raise ParameterError("current", current, "must be finite and >= 0 A")
         if not math.isfinite(dt) or dt <= 0.0:
             raise ParameterError("dt", dt, "must be finite and > 0 s")
         self.preisach.ensure_room()
         p = self.preisach
-        return kernel.plant_step(float(current), float(dt), bool(rk4), self.packed,
-                                 p.packed, self.state, p.stairs, p.meta)
+        if t_ref is None:
+            return kernel.plant_step(float(current), float(dt), bool(rk4), self.packed,
+                                     p.packed, self.state, p.stairs, p.meta)
+        return kernel.plant_advance(float(current), float(dt), bool(rk4), self.packed,
+                                    float(t_ref), p.packed, self.state, p.stairs, p.meta)
 
 
 class Controller:

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from sma_nodes.core import controllers, kernel
+from sma_nodes.core.bench import GROUPS, Bench, BenchSetup, bench_specs
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.costs import RESPONSE_COSTS, CostAccumulator, Costs
@@ -61,6 +62,7 @@ class RunConfig:
     wire: Wire = field(default_factory=Wire)
     surface: FodSurface = field(default_factory=FodSurface)
     limits: CurrentLimits = field(default_factory=CurrentLimits)
+    bench: BenchSetup = field(default_factory=BenchSetup)  # the bench's imperfections
 
     def __post_init__(self) -> None:
         if not isinstance(self.controller, ControllerParams):
@@ -109,6 +111,8 @@ class RunConfig:
         data.update(dump(self.limits))
         data.update(dump(self.wire, "wire."))
         data.update(dump(self.surface, "surface."))
+        for name in GROUPS:
+            data.update(dump(getattr(self.bench, name)))
         data["controller"] = self.controller_name
         data.update(dump(self.controller))
         return data
@@ -126,15 +130,21 @@ class RunConfig:
         params = controllers.get(name).params
         return RunConfig(reference_from_values(values), build(params, values),
                          build(Scheme, values), build(Wire, values, "wire."),
-                         build(FodSurface, values, "surface."), build(CurrentLimits, values))
+                         build(FodSurface, values, "surface."), build(CurrentLimits, values),
+                         bench_from_values(values))
 
     def describe(self) -> dict:
         """A JSON-able description (stored in bags and journals as the run's configuration);
-        ``from_dict`` reads it back."""
-        return {"reference": self.reference.describe(),
-                "controller": {"name": self.controller_name, **self.controller.as_dict()},
-                "scheme": self.scheme.describe(), "wire": asdict(self.wire),
-                "surface": asdict(self.surface), "limits": asdict(self.limits)}
+        ``from_dict`` reads it back. ``bench``: the groups of the bench that are not perfect
+        (none for a perfect bench: its record is the one of before the bench)."""
+        record = {"reference": self.reference.describe(),
+                  "controller": {"name": self.controller_name, **self.controller.as_dict()},
+                  "scheme": self.scheme.describe(), "wire": asdict(self.wire),
+                  "surface": asdict(self.surface), "limits": asdict(self.limits)}
+        bench = self.bench.describe()
+        if bench:
+            record["bench"] = bench
+        return record
 
     @staticmethod
     def from_dict(data: dict) -> RunConfig:
@@ -148,22 +158,32 @@ class RunConfig:
         return RunConfig(reference_from_dict(data["reference"]), params(**controller),
                          Scheme(**scheme), Wire(**(data.get("wire") or {})),
                          FodSurface(**(data.get("surface") or {})),
-                         CurrentLimits(**(data.get("limits") or {})))
+                         CurrentLimits(**(data.get("limits") or {})),
+                         BenchSetup.from_dict(data.get("bench")))
 
 
 def run_specs(controller: str = "pid") -> tuple[Spec, ...]:
     """Every run parameter of a run of ``controller``, in the order the nodes declare them:
-    reference, scheme, limits, wire, surface, controller and its parameters."""
+    reference, scheme, limits, wire, surface, bench, controller and its parameters."""
     return (*reference_specs(), *specs(Scheme), *specs(CurrentLimits), *specs(Wire, "wire."),
-            *specs(FodSurface, "surface."), CONTROLLER, *controllers.get(controller).params.specs())
+            *specs(FodSurface, "surface."), *bench_specs(), CONTROLLER,
+            *controllers.get(controller).params.specs())
+
+
+def bench_from_values(values: dict) -> BenchSetup:
+    """The bench's groups from flat parameter values (missing ones: a perfect bench)."""
+    return BenchSetup(**{name: build(cls, values) for name, cls in GROUPS.items()})
 
 
 TRAJECTORY_FIELDS = ("t_ns", "reference", "contraction", "temperature", "current")
+WIRE_FIELDS = ("wire_contraction", "wire_temperature", "wire_current")
 
 
 @dataclass
 class Trajectory:
-    """Samples of a run: time (ns), reference, contraction (mm), temperature (°C), current (A).
+    """Samples of a run: time (ns), reference, contraction (mm), temperature (°C), current (A)
+    - what the controller sees and commands - and the wire's true contraction, temperature and
+    the current that flows (``wire_*``; None: the same as the former, a perfect bench).
 
     ``current[k]`` is the controller's output at sample k, held until sample k+1.
     """
@@ -173,6 +193,18 @@ class Trajectory:
     contraction: np.ndarray
     temperature: np.ndarray
     current: np.ndarray
+    wire_contraction: np.ndarray | None = None
+    wire_temperature: np.ndarray | None = None
+    wire_current: np.ndarray | None = None
+
+    def wire(self, name: str) -> np.ndarray:
+        """The wire's true ``contraction``, ``temperature`` or ``current``."""
+        value = getattr(self, "wire_" + name)
+        return getattr(self, name) if value is None else value
+
+    def scored(self, score: str = "wire") -> np.ndarray:
+        """The contraction the costs are computed on (``Sensors.score``)."""
+        return self.contraction if score == "measured" else self.wire("contraction")
 
     @property
     def t(self) -> np.ndarray:
@@ -183,8 +215,10 @@ class Trajectory:
 
     @staticmethod
     def concatenate(parts: list[Trajectory]) -> Trajectory:
+        wire = [None if parts[0].wire_current is None
+                else np.concatenate([getattr(p, name) for p in parts]) for name in WIRE_FIELDS]
         return Trajectory(*(np.concatenate([getattr(p, name) for p in parts])
-                            for name in TRAJECTORY_FIELDS))
+                            for name in TRAJECTORY_FIELDS), *wire)
 
 
 @dataclass
@@ -236,6 +270,8 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
     """Run the closed loop over the whole reference; stream samples to ``sink`` in time order;
     with ``response``, the step-response metrics too (off for the optimiser's J1-J3 runs: they
     cost a quarter to a half of a run, benchmarks/README.md)."""
+    if config.bench.enabled:
+        return _simulate_bench(config, keep_trajectory, sink, chunk_steps, response)
     start = time.perf_counter()
     plant = Plant(config.wire, config.surface)
     controller = Controller(config.controller, config.limits, config.wire, config.surface)
@@ -286,6 +322,70 @@ def simulate(config: RunConfig, keep_trajectory: bool = False, sink: ChunkSink |
     return RunResult(costs=totals.with_response(response_record) if response_record else totals,
                      steps=steps, sim_time_s=last_t * 1e-9,
                      wall_time_s=time.perf_counter() - start,
+                     trajectory=Trajectory.concatenate(kept) if keep_trajectory else None,
+                     response=response_record)
+
+
+def _simulate_bench(config: RunConfig, keep_trajectory: bool, sink: ChunkSink | None,
+                    chunk_steps: int, response: bool) -> RunResult:
+    """``simulate`` on an imperfect bench (``core.bench``): sample by sample, the very calls
+    the plant and controller nodes make (``Bench.sense``, the controller's step,
+    ``Bench.actuate``, ``Bench.advance``), so that a run through the graph is the same run."""
+    start = time.perf_counter()
+    plant = Plant(config.wire, config.surface)
+    controller = Controller(config.controller, config.limits, config.wire, config.surface)
+    bench = Bench(config.bench, config.wire)
+    score = config.bench.sensors.score
+    costs = CostAccumulator(config.reference)
+    responses = ResponseAccumulator() if response else None
+    kept: list[Trajectory] = []
+    low, high = config.limits.low, config.limits.high
+
+    def emit(part: Trajectory) -> None:
+        scored = part.scored(score)
+        costs.feed(part.t_ns, part.reference, scored)
+        if responses is not None:
+            responses.feed(part.t_ns, part.reference, scored)
+        if keep_trajectory:
+            kept.append(part)
+        if sink is not None:
+            sink(part)
+
+    previous = None  # a chunk's samples, emitted after the next (the final sample joins the last)
+    steps = 0
+    for t_ns, rk4, r in grid_chunks(config.scheme, config.reference, chunk_steps):
+        m = len(rk4)
+        times = t_ns.tolist()
+        signals = np.empty((6, m))  # contraction, temperature, current; the wire's same
+        for j in range(m):
+            t = times[j]
+            y = bench.sense(t, plant)
+            command = min(max(controller.step(float(r[j]), y, t), low), high)
+            dt = (times[j + 1] - t) * kernel.NS
+            current = bench.actuate(command, dt)
+            signals[:, j] = (y, bench.temperature, command, bench.true_contraction,
+                             bench.true_temperature, current)
+            bench.advance(plant, current, dt, bool(rk4[j]))
+        part = Trajectory(t_ns[:m], r[:m], *signals)
+        if previous is not None:
+            emit(previous)
+        previous = part
+        last = (times[m], float(r[m]), times[m] - times[m - 1])
+        steps += m
+    # the final sample: the controller answers it too (N+1 samples of every signal)
+    t, r_last, dt_last = last
+    y = bench.sense(t, plant)
+    command = min(max(controller.step(r_last, y, t), low), high)
+    current = bench.actuate(command, dt_last * kernel.NS)
+    final = Trajectory(np.array([t], dtype=np.int64), np.array([r_last]), np.array([y]),
+                       np.array([bench.temperature]), np.array([command]),
+                       np.array([bench.true_contraction]), np.array([bench.true_temperature]),
+                       np.array([current]))
+    emit(Trajectory.concatenate([previous, final]))
+    response_record = responses.result() if responses is not None else None
+    totals = costs.result()
+    return RunResult(costs=totals.with_response(response_record) if response_record else totals,
+                     steps=steps, sim_time_s=t * 1e-9, wall_time_s=time.perf_counter() - start,
                      trajectory=Trajectory.concatenate(kept) if keep_trajectory else None,
                      response=response_record)
 

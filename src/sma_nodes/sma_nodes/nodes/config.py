@@ -24,10 +24,11 @@ import yaml
 
 from sma_nodes.core import CurrentLimits, FodSurface, RunConfig, Scheme, Wire
 from sma_nodes.core import controllers as registry
+from sma_nodes.core.bench import GROUPS, BenchSetup, bench_specs
 from sma_nodes.core.controllers import ControllerParams, ControllerSpec
 from sma_nodes.core.reference import reference_from_values, reference_specs
 from sma_nodes.core.schema import Spec, build, dump, specs
-from sma_nodes.core.simulate import CONTROLLER
+from sma_nodes.core.simulate import CONTROLLER, bench_from_values
 from sma_nodes.core.wirefile import load_wire
 
 MODES = ("lockstep", "realtime")
@@ -46,6 +47,7 @@ SCHEME = specs(Scheme)
 LIMITS = specs(CurrentLimits)
 WIRE = specs(Wire, "wire.")
 SURFACE = specs(FodSurface, "surface.")
+BENCH = bench_specs()
 
 
 def declare_all(node, group: tuple[Spec, ...], defaults: dict | None = None) -> None:
@@ -92,6 +94,15 @@ def surface_from(values: dict) -> FodSurface:
     return build(FodSurface, values, "surface.")
 
 
+def declare_bench(node) -> None:
+    """The bench's imperfections (``core.bench``: sensors, actuator, environment, faults)."""
+    declare_all(node, BENCH)
+
+
+def bench_from(values: dict) -> BenchSetup:
+    return bench_from_values(values)
+
+
 def declare_limits(node) -> None:
     declare_all(node, LIMITS)
 
@@ -122,6 +133,8 @@ def node_parameters(config: RunConfig, mode: str = "lockstep") -> dict[str, dict
     scheme = dump(config.scheme)
     limits = dump(config.limits)
     model = {**dump(config.wire, "wire."), **dump(config.surface, "surface.")}
+    bench = {key: value for name in GROUPS for key, value in
+             dump(getattr(config.bench, name)).items()}
     spec = registry.spec_of(config.controller)
     controller = {"controller": config.controller_name, **dump(config.controller)}
     if not spec.module.startswith(registry.__name__ + "."):
@@ -130,7 +143,7 @@ def node_parameters(config: RunConfig, mode: str = "lockstep") -> dict[str, dict
         controller.update(model)
     sim = {"mode": mode, "use_sim_time": mode == "lockstep"}
     return {
-        "plant": {**reference, **scheme, **limits, **model, "mode": mode},
+        "plant": {**reference, **scheme, **limits, **model, **bench, "mode": mode},
         "controller": {**controller, **limits, "dt": config.scheme.dt, **sim},
         "reference": {**reference, **scheme, **sim},
     }

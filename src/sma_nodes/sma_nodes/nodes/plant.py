@@ -12,11 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``plant``: the simulated SMA wire. Subscribes ``current`` (A); publishes ``contraction`` (mm)
-and ``temperature`` (°C). The model is ``wire.*`` and ``surface.*`` (the run schema's), with
-defaults from ``wire_file`` when given (a fitted wire from ``sma-rig identify``). In lockstep
-mode it is the time master: it publishes ``/clock`` and steps only when the controller's current
-for the present step has arrived."""
+"""``plant``: the simulated SMA wire on its bench. Subscribes ``current`` (A); publishes
+``contraction`` (mm) and ``temperature`` (°C) as its sensors give them, and the wire's true
+``wire/contraction``, ``wire/temperature`` and ``wire/current`` (the current that flows). The
+model is ``wire.*`` and ``surface.*`` (the run schema's), with defaults from ``wire_file`` when
+given (a fitted wire from ``sma-rig identify``); the bench's imperfections are the schema's
+sensor, driver, environment and fault parameters (``core.bench``, all off by default). In
+lockstep mode it is the time master: it publishes ``/clock`` and steps only when the
+controller's current for the present step has arrived."""
 
 from __future__ import annotations
 
@@ -33,7 +36,9 @@ from std_srvs.srv import Trigger
 
 from sma_nodes import topics
 from sma_nodes.core import Plant
+from sma_nodes.core.bench import Bench
 from sma_nodes.core.timing import TIMINGS, PeriodStats, sleep_until
+from sma_nodes.errors import ParameterError
 from sma_nodes.nodes import config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run
 
@@ -50,6 +55,7 @@ class PlantNode(RigNode):
         config.declare_scheme(self)
         config.declare_limits(self)
         config.declare_model(self)
+        config.declare_bench(self)
         self.declare("timing", "thread", "realtime: what paces the steps - thread (a "
                      "dedicated thread sleeping to absolute deadlines, clock_nanosleep) or "
                      "timer (an rclpy timer of the executor)", choices=TIMINGS, read_only=True)
@@ -66,6 +72,8 @@ class PlantNode(RigNode):
             lambda _p: setattr(self, "limits", config.limits_from(self.current_values())))
         self.contraction_pub = self.create_publisher(Float64, topics.CONTRACTION, DATA_QOS)
         self.temperature_pub = self.create_publisher(Float64, topics.TEMPERATURE, DATA_QOS)
+        self.wire_pubs = {key: self.create_publisher(Float64, key, DATA_QOS)
+                          for key in topics.WIRE_SIGNALS}
         self.clock_pub = (self.create_publisher(ClockMessage, topics.CLOCK, DATA_QOS)
                           if self.mode == "lockstep" else None)
         self.create_subscription(Float64, topics.CURRENT, self.on_current, DATA_QOS, raw=True)
@@ -108,6 +116,9 @@ class PlantNode(RigNode):
         config.limits_from(values)
         config.wire_from(values)
         config.surface_from(values)
+        if config.bench_from(values).enabled and values.get("mode") == "realtime":
+            raise ParameterError("mode", "realtime", "the bench's imperfections (sensor, "
+                                 "driver, environment, fault parameters) run in lockstep only")
 
     @staticmethod
     def new_plant(values: dict) -> Plant:
@@ -159,6 +170,7 @@ class PlantNode(RigNode):
             return response
         values = self.current_values()
         self.plant = self.new_plant(values)
+        self.bench = Bench(config.bench_from(values), self.plant.wire)
         self.reference = config.reference_from(values)
         self.scheme = config.scheme_from(values)
         self.run_id += 1
@@ -255,11 +267,28 @@ class PlantNode(RigNode):
         t = int(self.t_ns[self.k])
         self.waiting_since = time.monotonic()
         self.publish_data(self.clock_pub, topics.clock_payload(t))
-        self.publish_outputs()
+        self.publish_bench_sample()
 
     def publish_outputs(self) -> None:
-        self.publish_data(self.contraction_pub, topics.float64_payload(self.plant.contraction))
-        self.publish_data(self.temperature_pub, topics.float64_payload(self.plant.temperature))
+        """Realtime (a perfect bench): the wire's state on the sensors' topics and its own."""
+        contraction = topics.float64_payload(self.plant.contraction)
+        temperature = topics.float64_payload(self.plant.temperature)
+        self.publish_data(self.contraction_pub, contraction)
+        self.publish_data(self.temperature_pub, temperature)
+        self.publish_data(self.wire_pubs[topics.WIRE_CONTRACTION], contraction)
+        self.publish_data(self.wire_pubs[topics.WIRE_TEMPERATURE], temperature)
+
+    def publish_bench_sample(self) -> None:
+        """Lockstep, sample k: what the sensors give, then the wire's true state
+        (``core.bench``: the same calls as ``simulate`` makes)."""
+        bench = self.bench
+        bench.sense(int(self.t_ns[self.k]), self.plant)
+        self.publish_data(self.contraction_pub, topics.float64_payload(bench.contraction))
+        self.publish_data(self.temperature_pub, topics.float64_payload(bench.temperature))
+        self.publish_data(self.wire_pubs[topics.WIRE_CONTRACTION],
+                          topics.float64_payload(bench.true_contraction))
+        self.publish_data(self.wire_pubs[topics.WIRE_TEMPERATURE],
+                          topics.float64_payload(bench.true_temperature))
 
     def on_current(self, raw: bytes) -> None:
         current = self.clean_current(float64_of(raw))
@@ -268,11 +297,15 @@ class PlantNode(RigNode):
         if self.mode == "realtime":
             self.on_realtime_current(current)
             return
-        if self.k == self.total:  # the controller's answer to the last sample: the run is done
+        last = self.k == self.total  # the controller's answer to the last sample
+        after = self.k + 1 if not last else self.k
+        dt = (int(self.t_ns[after]) - int(self.t_ns[after - 1])) * 1e-9
+        flowing = self.bench.actuate(current, dt)
+        self.publish_data(self.wire_pubs[topics.WIRE_CURRENT], topics.float64_payload(flowing))
+        if last:  # the run is done
             self.stop_run("done", f"run {self.run_id} done", steps=self.total)
             return
-        dt = (int(self.t_ns[self.k + 1]) - int(self.t_ns[self.k])) * 1e-9
-        self.plant.step(current, dt, bool(self.rk4[self.k]))
+        self.bench.advance(self.plant, flowing, dt, bool(self.rk4[self.k]))
         self.k += 1
         self.publish_sample()
 
@@ -352,6 +385,8 @@ class PlantNode(RigNode):
         if skipped:
             self.warn_once("overrun", f"step {self.k + 1} ran {skipped} period(s) late: "
                            "deadlines missed (counted in the status)")
+        self.publish_data(self.wire_pubs[topics.WIRE_CURRENT],
+                          topics.float64_payload(self.current))
         self.plant.step(self.current, elapsed * 1e-9)
         self.k += 1 + skipped
         self.publish_realtime_sample()

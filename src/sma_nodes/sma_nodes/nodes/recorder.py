@@ -51,7 +51,8 @@ from sma_nodes.errors import ParameterError, SmaError
 from sma_nodes.nodes import config as node_config
 from sma_nodes.nodes.base import DATA_QOS, RigNode, clock_ns_of, float64_of, run
 
-MESSAGE_TYPES = {topics.CLOCK: Clock, **dict.fromkeys(topics.SIGNALS, Float64)}
+MESSAGE_TYPES = {topics.CLOCK: Clock, **dict.fromkeys(topics.SIGNALS, Float64),
+                 **dict.fromkeys(topics.WIRE_SIGNALS, Float64)}
 
 
 class RecorderNode(RigNode):
@@ -197,6 +198,7 @@ class RecorderNode(RigNode):
                             wire=node_config.wire_from(plant),
                             surface=node_config.surface_from(plant),
                             limits=node_config.limits_from(plant),
+                            bench=node_config.bench_from(plant),
                             **({"controller": controller} if controller is not None else {}))
         except (KeyError, SmaError, ValueError) as error:
             self.get_logger().error(f"no run record: the rig's parameters do not make a run "
@@ -251,7 +253,7 @@ class RecorderNode(RigNode):
             self.error = self.error or f"{self.writer.file_path}: {error.strerror or error}"
             self.fail(error)
             return
-        if self.live is not None and key != topics.CLOCK:
+        if self.live is not None and key in topics.SIGNALS:  # not /clock, not wire/*
             self.live.write(key, t_ns, raw)
         if self.keep:
             self.values[key].append(t_ns if key == topics.CLOCK
@@ -262,9 +264,11 @@ class RecorderNode(RigNode):
 
     def complete(self) -> bool:
         """Lockstep: every topic has one message per /clock tick, all written (a subscription
-        may lag the others under load: the run is only recorded once all have caught up)."""
+        may lag the others under load: the run is only recorded once all have caught up); the
+        wire's true state too, unless none came (a plant that does not publish it)."""
         ticks = len(self.clock_times)
-        return self.pending() == 0 and all(self.counts[key] == ticks for key in topics.SIGNALS)
+        return (self.pending() == 0 and all(self.counts[key] == ticks for key in topics.SIGNALS)
+                and all(self.counts[key] in (0, ticks) for key in topics.WIRE_SIGNALS))
 
     def fail(self, error: OSError) -> None:
         message = (f"recording stopped: cannot write {self.writer.file_path} ({error.strerror}); "

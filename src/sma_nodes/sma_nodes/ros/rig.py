@@ -267,7 +267,7 @@ def sees_peers(status: dict | None, need: tuple[dict, dict]) -> bool:
     if status is None:
         return False
     for side, wanted in zip(("publishers", "subscriptions"), need, strict=True):
-        counts = {topic.rstrip("/").split("/")[-1]: n for topic, n in status[side].items()}
+        counts = {topics.rig_key(topic): n for topic, n in status[side].items()}
         if any(counts.get(topic, 0) < n for topic, n in wanted.items()):
             return False
     return True
@@ -668,11 +668,14 @@ class RigClient:
                                 np.array(values[topics.REFERENCE]),
                                 np.array(values[topics.CONTRACTION]),
                                 np.array(values[topics.TEMPERATURE]),
-                                np.array(values[topics.CURRENT]))
+                                np.array(values[topics.CURRENT]),
+                                *(np.array(values[key]) if values[key] else None
+                                  for key in topics.WIRE_SIGNALS))
+        scored = trajectory.scored(self.rig.config.bench.sensors.score)
         accumulator = CostAccumulator(self.rig.config.reference)
-        accumulator.feed(trajectory.t_ns, trajectory.reference, trajectory.contraction)
+        accumulator.feed(trajectory.t_ns, trajectory.reference, scored)
         steps = len(trajectory) - 1
-        response = step_response(trajectory.t_ns, trajectory.reference, trajectory.contraction)
+        response = step_response(trajectory.t_ns, trajectory.reference, scored)
         return RunResult(accumulator.result().with_response(response), steps,
                          float(trajectory.t_ns[-1]) * 1e-9, wall, trajectory, response)
 
