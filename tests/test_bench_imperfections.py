@@ -74,6 +74,25 @@ def test_a_noisy_quantised_delayed_run_is_one_run_in_process_through_the_graph_a
                           theirs.find(topics.WIRE_TEMPERATURE).values())
 
 
+def test_every_imperfection_at_once_is_one_run_in_process_through_the_graph_and_its_bag(
+        tmp_path, domain):
+    everything = ["--fault-sensor", "both", "--fault-freeze-at", "2.5", "--fault-offset-at",
+                  "1", "--fault-offset", "0.3", "--temperature-noise", "0.2", "--sensor-lag",
+                  "0.01", "--temperature-delay", "3", "--current-slew", "20", "--current-lag",
+                  "0.005", "--current-quantum", "0.01", "--ambient-step", "5",
+                  "--ambient-step-at", "3", "--convection-factor", "1.5",
+                  "--convection-step-at", "4", "--fault-stuck-at", "9", "--noise-seed", "7",
+                  "--frequency", "0.25", "--cycles", "3"]
+    inproc = json.loads(sma_rig("simulate", *everything, "--json").stdout)
+    graph = json.loads(sma_rig("rig", *everything, "--json", "--bag", str(tmp_path / "g"),
+                               timeout=600).stdout)
+    offline = json.loads(sma_rig("evaluate", str(tmp_path / "g"), "--json").stdout)
+    assert_same_costs(inproc, graph)
+    assert_same_costs(inproc, offline)
+    record = read_bag(tmp_path / "g").run_config()
+    assert set(record["bench"]) == {"sensors", "actuator", "environment", "faults"}
+
+
 def test_the_thesis_pid_run_is_unchanged_to_the_bit_with_a_perfect_bench():
     config = RunConfig(SquareWave(0.25, 5), Gains())  # Table 6.1, 0.25 Hz
     assert not config.bench.enabled and "bench" not in config.describe()
@@ -256,6 +275,21 @@ def test_an_offset_jump_and_a_dropout():
     assert (tr.contraction[out] == tr.wire_contraction[k - 1]).all()
     assert np.array_equal(tr.contraction[~out], tr.wire_contraction[~out])  # back after it
     assert tr.wire_contraction[out].max() > tr.wire_contraction[k - 1] + 0.5
+
+
+def test_the_faults_strike_the_temperature_sensor_when_told():
+    faults = Faults(sensor="temperature", freeze_at=0.5, offset_at=0.2, offset=3.0)
+    tr = run(BenchSetup(faults=faults)).trajectory
+    t = tr.t_ns * 1e-9
+    assert np.array_equal(tr.contraction, tr.wire_contraction)  # not struck
+    jumped = (t >= 0.2) & (t < 0.5)
+    np.testing.assert_allclose((tr.temperature - tr.wire_temperature)[jumped], 3.0, rtol=0,
+                               atol=1e-12)
+    k = np.flatnonzero(t >= 0.5)[0]
+    assert (tr.temperature[k:] == tr.wire_temperature[k - 1] + 3.0).all()
+    both = run(BenchSetup(faults=Faults(sensor="both", freeze_at=0.5))).trajectory
+    assert (both.contraction[k:] == both.wire_contraction[k - 1]).all()
+    assert (both.temperature[k:] == both.wire_temperature[k - 1]).all()
 
 
 def test_a_broken_wire_shows_no_contraction_but_still_heats():

@@ -43,6 +43,7 @@ from sma_nodes.core.schema import param, specs
 from sma_nodes.errors import ParameterError
 
 SCORES = ("wire", "measured")
+FAULT_SENSORS = ("contraction", "temperature", "both")
 NEVER = -1.0  # a fault time that is negative: the fault never happens
 _TIME = {"low": -1.0, "high": 1e7, "unit": "s"}
 
@@ -116,14 +117,16 @@ class Environment(_Validated):
 class Faults(_Validated):
     """Faults from given times on (negative: never)."""
 
+    sensor: str = param("contraction", choices=FAULT_SENSORS, name="fault_sensor",
+                        doc="the sensor(s) that freeze, jump and drop out")
     freeze_at: float = param(NEVER, name="fault_freeze_at", **_TIME,
-                             doc="contraction sensor frozen (its last value held) from then")
+                             doc="the sensor frozen (its last value held) from then")
     offset_at: float = param(NEVER, name="fault_offset_at", **_TIME,
-                             doc="contraction sensor's offset jumps by fault_offset then")
-    offset: float = param(0.0, low=-100.0, high=100.0, unit="mm", name="fault_offset",
-                          doc="the contraction sensor's offset jump")
+                             doc="the sensor's offset jumps by fault_offset then")
+    offset: float = param(0.0, low=-100.0, high=100.0, unit="mm or °C", name="fault_offset",
+                          doc="the sensor's offset jump, in its unit")
     dropout_at: float = param(NEVER, name="fault_dropout_at", **_TIME,
-                              doc="contraction sensor drops out (its last value held) then, "
+                              doc="the sensor drops out (its last value held) then, "
                               "for fault_dropout_for")
     dropout_for: float = param(0.0, low=0.0, high=1e7, unit="s", name="fault_dropout_for",
                                doc="length of the dropout")
@@ -212,6 +215,8 @@ class BenchSetup:
         bp[kernel.BP_BREAK_AT] = _ns(f.break_at)
         bp[kernel.BP_STUCK_AT] = _ns(f.stuck_at)
         bp[kernel.BP_OPEN_AT] = _ns(f.open_at)
+        bp[kernel.BP_FAULT_Y] = f.sensor != "temperature"
+        bp[kernel.BP_FAULT_T] = f.sensor != "contraction"
         offset = kernel.BS_RINGS
         for slot, delay in ((kernel.BP_RING_Y, s.delay), (kernel.BP_RING_T, s.t_delay),
                             (kernel.BP_RING_C, a.delay)):

@@ -258,14 +258,15 @@ def plant_advance(current, dt, rk4, w, t_ref, p, plant, stairs, meta):
 
 # Indices into BenchSetup.packed(): per sensor (contraction at BP_SENSOR_Y, temperature at
 # BP_SENSOR_T) noise, quantum, bias, lag, delay; the driver; the environment's steps; the fault
-# times (ns, inf: never); where each delay line starts in the state array, and its size
+# times (ns, inf: never) and which sensors they strike (1.0: yes); where each delay line starts
+# in the state array, and its size
 SENSOR_FIELDS = 5
 S_NOISE, S_QUANTUM, S_BIAS, S_LAG, S_DELAY = range(SENSOR_FIELDS)
 BP_SENSOR_Y, BP_SENSOR_T = 0, SENSOR_FIELDS
 (BP_A_DELAY, BP_A_QUANTUM, BP_A_SLEW, BP_A_LAG, BP_T_REF, BP_AMBIENT, BP_AMBIENT_AT, BP_HA,
  BP_HA_AT, BP_FREEZE_AT, BP_OFFSET_AT, BP_OFFSET, BP_DROPOUT_AT, BP_DROPOUT_END, BP_BREAK_AT,
- BP_STUCK_AT, BP_OPEN_AT, BP_RING_Y, BP_RING_T, BP_RING_C,
- BP_STATE_SIZE) = range(2 * SENSOR_FIELDS, 2 * SENSOR_FIELDS + 21)
+ BP_STUCK_AT, BP_OPEN_AT, BP_FAULT_Y, BP_FAULT_T, BP_RING_Y, BP_RING_T, BP_RING_C,
+ BP_STATE_SIZE) = range(2 * SENSOR_FIELDS, 2 * SENSOR_FIELDS + 23)
 BP_SIZE = BP_STATE_SIZE + 1
 # Slots of the bench's state array: sample count, each sensor's lag state and last output, the
 # wire's true outputs, the driver's filter state and the current that flowed last, the stuck
@@ -318,28 +319,35 @@ def _sensor(bp, bs, base, slot, k, dt, x, noise):
 
 
 @_jit(cache=True)
+def _measure(bp, bs, base, slot, k, t_ns, dt, x, noise):
+    """One sensor's value: ``_sensor``, the offset jump if its faults strike it, the quantum;
+    frozen or dropped out (if they strike it), its last value held."""
+    faulty = bp[BP_FAULT_Y + slot] != 0.0
+    v = _sensor(bp, bs, base, slot, k, dt, x, noise)
+    if faulty and t_ns >= bp[BP_OFFSET_AT]:
+        v += bp[BP_OFFSET]
+    v = _quantise(v, bp[base + S_QUANTUM])
+    held = t_ns >= bp[BP_FREEZE_AT] or bp[BP_DROPOUT_AT] <= t_ns < bp[BP_DROPOUT_END]
+    if faulty and held and k > 0:
+        v = bs[BS_OUT_Y + slot]
+    bs[BS_OUT_Y + slot] = v
+    return v
+
+
+@_jit(cache=True)
 def bench_sense(bp, bs, t_ns, dt, y, temperature, noise_y, noise_t):
     """The sensors at sample ``bs[BS_K]`` (time ``t_ns``, ``dt`` s after the sample before)
     from the wire's state ``y``, ``temperature``: writes the true outputs (0 mm once the wire
-    is broken) and both sensors' values into ``bs``; returns the measured contraction. The
-    contraction sensor's offset jump comes before its quantisation; frozen or dropped out,
-    it holds its last value."""
+    is broken) and both sensors' values into ``bs``; returns the measured contraction. A
+    sensor's offset jump comes before its quantisation; frozen or dropped out, it holds its
+    last value."""
     k = int(bs[BS_K])
     if t_ns >= bp[BP_BREAK_AT]:
         y = 0.0
     bs[BS_TRUE_Y] = y
     bs[BS_TRUE_T] = temperature
-    v = _sensor(bp, bs, BP_SENSOR_Y, 0, k, dt, y, noise_y)
-    if t_ns >= bp[BP_OFFSET_AT]:
-        v += bp[BP_OFFSET]
-    v = _quantise(v, bp[BP_SENSOR_Y + S_QUANTUM])
-    held = t_ns >= bp[BP_FREEZE_AT] or bp[BP_DROPOUT_AT] <= t_ns < bp[BP_DROPOUT_END]
-    if held and k > 0:
-        v = bs[BS_OUT_Y]
-    bs[BS_OUT_Y] = v
-    u = _sensor(bp, bs, BP_SENSOR_T, 1, k, dt, temperature, noise_t)
-    bs[BS_OUT_T] = _quantise(u, bp[BP_SENSOR_T + S_QUANTUM])
-    return v
+    _measure(bp, bs, BP_SENSOR_T, 1, k, t_ns, dt, temperature, noise_t)
+    return _measure(bp, bs, BP_SENSOR_Y, 0, k, t_ns, dt, y, noise_y)
 
 
 @_jit(cache=True)
