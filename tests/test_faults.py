@@ -165,12 +165,16 @@ def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
             command.reap()
         summary = json.loads(sma_rig("evaluate", str(bag), "--json").stdout)
         cycles = summary["reference"]["cycles"]
-        recorded = read_bag(bag).topic("reference").count()
-        assert 1 <= cycles < 8 and cycles == (recorded - 1) // steps_per_cycle
+        # the samples scored: the reference's paired with the wire's true contraction (each
+        # topic's recorder subscription may lag the others when the run is stopped)
+        recorded = read_bag(bag)
+        paired = min(recorded.topic("reference").count(),
+                     recorded.topic("wire/contraction").count())
+        assert 1 <= cycles < 8 and cycles == (paired - 1) // steps_per_cycle
         assert summary["inferred"]["partial"].startswith("a run stopped at t = ")
         assert summary["inferred"]["partial"].endswith(
             f"its {cycles} whole cycle(s), the first {cycles * steps_per_cycle + 1} of "
-            f"{min(recorded, read_bag(bag).topic('wire/contraction').count())} samples "
+            f"{paired} samples "
             "(the run record's run had 8)")
         alone = simulate(RunConfig(SquareWave(0.25, cycles))).costs
         for name in ("j1", "j2", "j3"):
