@@ -61,6 +61,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterType
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
@@ -95,6 +96,7 @@ EXTERNAL = "external"  # the --controller name of a foreign controller node
 CONTROLLER_RECORD = "sma_nodes.controller"  # the bag's metadata record of the contract check
 DEFAULT_NAMESPACE = topics.FOREIGN_NAMESPACE
 SETTLE_MIN_S = 0.05  # least wait for a late duplicate after the last sample
+LAST_STATUS_S = 2.0  # the monitor's close waits at most this long for its last status's acks
 PARAMETER_SERVICES_WAIT_S = 3.0  # a run reads the node's parameters if it offers them by then
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name of an endpoint whose node is not known yet
 
@@ -218,6 +220,11 @@ class AnswerMonitor(Node):
         self.running = False
         self.thread.join()
         self.spinner.shutdown()
+        # its last status (a violation's ERROR, published as the run ended) reaches every
+        # matched subscriber before the writer goes: a sample not yet acknowledged is never
+        # repaired once its writer is destroyed (RigNode.deliver; seen under load: a /diagnostics
+        # subscriber that never got the ERROR)
+        self.diagnostics_pub.wait_for_all_acked(Duration(seconds=LAST_STATUS_S))
         self.destroy_node()
 
     def reset(self) -> None:
