@@ -313,13 +313,18 @@ def _evaluation_figures(log, evaluations: int = 6) -> dict:
             cost = ExternalCost(rig, space, "j1", bags)
             measure("foreign", rig, lambda k: cost([0.5 + 0.1 * k]))
     finally:
-        node.send_signal(signal.SIGINT)
-        try:
-            node.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            node.kill()
-            node.wait()
+        _stop(node, 10.0)
     return figures
+
+
+def _stop(process: subprocess.Popen, timeout_s: float) -> None:
+    """SIGINT, as a user's Ctrl-C; SIGKILL if it has not ended within ``timeout_s``."""
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
 
 
 def _median(values: list[float]) -> float:
@@ -464,12 +469,7 @@ def pingpong(count: int = 5000, composed: bool = False, timeout: float = 60.0) -
         return count / (done.result() - began)
     finally:
         if echo is not None:
-            echo.send_signal(signal.SIGINT)
-            try:
-                echo.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                echo.kill()
-                echo.wait()
+            _stop(echo, 5.0)
         rclpy.try_shutdown(context=context)
 
 
