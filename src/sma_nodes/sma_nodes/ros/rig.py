@@ -438,7 +438,7 @@ class RigClient:
         while True:
             try:
                 self.spin(future.done, f"the {name} node to {label}",
-                          max(min(deadline - time.monotonic(), RESEND_S), 0.0))
+                          max(min(deadline - time.monotonic(), RESEND_S), 0.0), future=future)
             except PeerTimeout:
                 if time.monotonic() >= deadline:
                     raise PeerTimeout(f"timed out after {self.rig.ready_timeout:g} s waiting "
