@@ -575,6 +575,7 @@ class RigNode(LifecycleNode):
             return
         if self.state != "running":
             self.publish_status()
+        sweep(self)
         self.on_tick()
 
     def on_tick(self) -> None:
@@ -582,6 +583,33 @@ class RigNode(LifecycleNode):
 
 
 EXECUTORS = ("single", "events")
+
+
+def sweep(node: Node) -> int:
+    """Take and handle every message waiting in ``node``'s subscriptions; the count taken.
+
+    rclpy's EventsExecutor takes as many messages as the middleware's new-message event
+    announces. With rmw_fastrtps (the event's count is the reader's unread count at that
+    moment, ``get_unread_count(true)``) an event is sometimes never announced under load, over
+    UDP most of all: the message stays in the reader, takeable, and the subscription stays that
+    many messages behind for good; at the end of a run its last messages are never handled.
+    Seen in a recorder: 36 of 3,430 ``contraction`` messages handled while 194 more were
+    waiting in the reader, taken at once by a plain executor. A node's periodic tick sweeps
+    its subscriptions, so a lost event costs at most one tick, never a stalled run. Messages
+    are taken in order, through the subscription's own callback, in the executor's thread
+    (the tick is one of its timers), so nothing is handled twice or out of order.
+    """
+    taken = 0
+    for subscription in node.subscriptions:
+        handle = subscription.handle
+        while True:
+            with handle:
+                message = handle.take_message(subscription.msg_type, subscription.raw)
+            if message is None:
+                break
+            subscription.callback(message[0])
+            taken += 1
+    return taken
 
 
 def declare_autostart(node: RigNode) -> bool:

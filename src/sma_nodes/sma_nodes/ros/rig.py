@@ -52,7 +52,14 @@ from sma_nodes.core.response import step_response
 from sma_nodes.core.timing import TIMINGS
 from sma_nodes.errors import BagError, ParameterError, PeerTimeout, SmaError
 from sma_nodes.files import check_new_folder, remove_if_empty
-from sma_nodes.nodes.base import EXECUTORS, STATUS_QOS, make_executor, reads_of, rig_subscriptions
+from sma_nodes.nodes.base import (
+    EXECUTORS,
+    STATUS_QOS,
+    make_executor,
+    reads_of,
+    rig_subscriptions,
+    sweep,
+)
 from sma_nodes.nodes.config import MODES, PEER_TIMEOUT_S, node_parameters
 from sma_nodes.nodes.recorder import RecorderNode
 
@@ -383,6 +390,7 @@ class RigClient:
                 self.executor.spin_until_future_complete(
                     self.wake if future is None or future.done() else future,
                     timeout_sec=poll)
+                sweep(self.node)  # a status whose event the events executor lost
 
     def await_answer(self, future: Future, what: str, timeout: float):
         """The result of the request ``future`` stands for, once answered (``spin``)."""

@@ -1,0 +1,26 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- The tests' Fast DDS participants: UDPv4 only (a SIGKILLed process leaves no shared-memory segment) with 4 MiB socket buffers.
+     The system's default socket buffer (net.core.rmem_default, 208 KiB) is too small for a
+     process with two rigs receiving eight topics a step from each under CPU load: 2 of 16 such
+     runs stalled with it, 0 of 16 with these (docs/reliability.md). Linux caps the size at
+     net.core.rmem_max. -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>udp</transport_id>
+        <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="sma_nodes_tests" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
