@@ -5,6 +5,7 @@ import io
 import json
 import math
 import pickle
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from sma_nodes.app.robust import (
     tail_mean,
 )
 from sma_nodes.core import FodSurface, Gains, RunConfig, SquareWave, Wire, simulate
+from sma_nodes.core.bench import Actuator, BenchSetup, Sensors
 from sma_nodes.core.optimise import starting_points
 from sma_nodes.core.wirefile import WireFile, save_wire
 from sma_nodes.engine.parallel import RunPool
@@ -236,3 +238,112 @@ def test_progress_bar_beats_while_a_long_task_runs():
     bar.close()
     lines = bar.stream.getvalue().splitlines()
     assert len(lines) >= 3 and all("0/2 tasks" in line and "elapsed" in line for line in lines)
+
+
+# ---------------------------------------------------------------- tuning against noise
+
+NOISY = BenchSetup(Sensors(noise=0.05, seed=0))
+NOISY_CONFIG = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0), bench=NOISY)
+PID = np.array([1.1477, 0.4265, 1.346])
+
+
+def _noise_seeds(members) -> list[int]:
+    return [dict(m.bench)["noise_seed"] for m in members]
+
+
+def test_noisy_robust_cost_is_the_mean_over_the_drawn_noise_seeds():
+    members = load_population("nominal").sample(3, seed=1, bench=NOISY)
+    seeds = _noise_seeds(members)
+    # the documented draw: the i-th of default_rng([17, seed, noise_seed]) over [0, 2**32)
+    assert seeds == np.random.default_rng([17, 1, 0]).integers(0, 2**32, 3).tolist()
+    by_hand = [simulate(RunConfig(SquareWave(0.25, 1), Gains(*PID),
+                                  bench=BenchSetup(Sensors(noise=0.05, seed=s))))
+               .costs.value("j1", True) for s in seeds]
+    assert len(set(by_hand)) == 3  # the seeds reach the runs: three noise realisations
+    objective = BandObjective(NOISY_CONFIG, (0.25,), members)
+    assert objective(PID) == pytest.approx(np.mean(by_hand), rel=1e-12)
+    assert pickle.loads(pickle.dumps(objective))(PID) == objective(PID)  # any engine
+
+
+def test_noise_seeds_are_one_a_member_reproducible_and_leave_the_wires_alone():
+    members = Population().sample(8, seed=1, bench=NOISY)
+    assert members == Population().sample(8, seed=1, bench=NOISY)
+    seeds = _noise_seeds(members)
+    assert len(set(seeds)) == 8
+    assert seeds != _noise_seeds(Population().sample(8, seed=2, bench=NOISY))
+    other = Population().sample(8, seed=1, bench=BenchSetup(Sensors(noise=0.05, seed=5)))
+    assert set(_noise_seeds(other)).isdisjoint(seeds)  # --noise-seed: other realisations
+    # the same wires as drawn without a bench; a perfect bench draws nothing at all
+    plain = Population().sample(8, seed=1)
+    assert [(m.wire, m.surface) for m in members] == [(m.wire, m.surface) for m in plain]
+    assert Population().sample(8, seed=1, bench=BenchSetup()) == plain
+    assert all(m.bench == () for m in plain)
+    assert Population().describe(BenchSetup()) == Population().describe()
+    assert Population().describe(NOISY).endswith("; a noise seed per wire")
+
+
+def test_drawn_delays_reach_each_members_run(tmp_path):
+    (tmp_path / "pop.yaml").write_text(
+        "tolerances:\n  bench.current_delay: {choice: [0, 2]}\n"
+        "  bench.sensor_delay: {range: [0, 3]}\n")
+    population = load_population(tmp_path / "pop.yaml")
+    members = population.sample(40, seed=1, bench=BenchSetup())
+    objective = BandObjective(CONFIG, (0.25,), members)
+    current = [objective.run_config(PID, m, 0.25).bench.actuator.delay for m in members]
+    sensor = [objective.run_config(PID, m, 0.25).bench.sensors.delay for m in members]
+    assert current == [dict(m.bench)["current_delay"] for m in members]
+    assert set(current) == {0, 2} and set(sensor) == {0, 1, 2, 3}
+    assert all(isinstance(d, int) for d in sensor)
+    assert all("noise_seed" not in dict(m.bench) for m in members)  # no noise: no seed
+    assert {m.wire for m in members} == {Wire()}
+    # a member's cost is the run with its delays, built by hand
+    member = next(m for m in members if dict(m.bench) == {"current_delay": 2, "sensor_delay": 3})
+    by_hand = simulate(RunConfig(SquareWave(0.25, 1), Gains(*PID), bench=BenchSetup(
+        Sensors(delay=3), Actuator(delay=2)))).costs.value("j1", True)
+    assert objective.nominal(member)(PID) == by_hand
+
+
+@pytest.mark.parametrize("entry, fragment", [
+    ("bench.current_delay: {relative: 0.1}",
+     "bench.current_delay = {'relative': 0.1}: must be {choice"),
+    ("bench.current_delay: {choice: [0, -1]}", "current_delay = -1: must be in [0, 100000]"),
+    ("bench.current_delay: {range: [0, 1.5]}", "current_delay = 1.5: must be a whole number"),
+    ("bench.current_delay: {choice: []}", "bench.current_delay.choice = []: must be a list"),
+    ("bench.sensor_noise: {range: [0.1, 0.1]}", "needs LOW < HIGH"),
+    ("bench.score: {range: [0, 1]}", "use {choice: [...]}"),
+    ("bench.colour: {choice: [1]}", "bench.colour: not a bench parameter"),
+    ("bench.noise_seed: {choice: [1, 2]}", "bench.noise_seed: is drawn for every wire"),
+    ("wire.length: {choice: [0.3, x]}", "wire.length.choice = 'x': must be a finite number"),
+])
+def test_bad_bench_entries_are_refused_with_one_line(tmp_path, entry, fragment):
+    path = tmp_path / "pop.yaml"
+    path.write_text(f"tolerances:\n  {entry}\n")
+    with pytest.raises(SmaError) as error:
+        load_population(path)
+    assert str(error.value).startswith(f"{path}: ") and "\n" not in str(error.value)
+    assert fragment in str(error.value)
+
+
+def test_cli_bad_bench_entry_or_noiseless_nominal_is_refused_before_any_work(tmp_path):
+    path, journal = tmp_path / "pop.yaml", tmp_path / "robust.jsonl"
+    path.write_text("tolerances:\n  bench.current_delay: {choice: [0, -1]}\n")
+    one_line_error(sma_rig("optimise", "--population", str(path), "--journal", str(journal),
+                           ok=False), f"{path}: bench.current_delay.choice = [0, -1]")
+    one_line_error(sma_rig("optimise", "--population", "nominal", "--journal", str(journal),
+                           ok=False), "members differ only in their noise seeds")
+    assert not journal.exists()  # nothing written
+
+
+def test_cli_robust_tuning_on_a_noisy_bench_draws_a_noise_seed_a_member():
+    out = sma_rig("optimise", "--population", "nominal", "--population-samples", "2",
+                  "--sensor-noise", "0.05", "--noise-seed", "4", "--cycles", "1",
+                  "--starts", "1", "--max-evaluations", "4", "--robust-only",
+                  "--workers", "1", "--json")
+    summary = json.loads(out.stdout)
+    seeds = [d["noise_seed"] for d in summary["bench_draws"]]
+    assert seeds == np.random.default_rng([17, 1, 4]).integers(0, 2**32, 2).tolist()
+    assert summary["population"].endswith("no tolerances; a noise seed per wire")
+    again = BandObjective(replace(NOISY_CONFIG, bench=BenchSetup(Sensors(noise=0.05, seed=4))),
+                          (0.25,), load_population("nominal").sample(
+                              2, 1, BenchSetup(Sensors(noise=0.05, seed=4))))
+    assert again(np.array(summary["robust"]["x"])) == summary["robust"]["cost"]

@@ -330,7 +330,8 @@ def robust_job(config: RunConfig, settings: RobustSettings, population: str | No
                journal: str | None = None, plot: str | None = None,
                progress: bool = True) -> tuple[dict, RobustResult]:
     """A robust optimisation over a band of frequencies and a sampled wire population
-    (``population``: its file, default the thesis's tolerances), journaled and plotted."""
+    (``population``: its file or ``nominal``, default the thesis's tolerances; on a noisy
+    bench each wire has its own noise seed), journaled and plotted."""
     if plot and Path(plot).exists():
         raise UsageError(f"--plot {plot} exists: not overwritten (choose another path)")
     if plot and not Path(plot).parent.is_dir():
@@ -338,11 +339,12 @@ def robust_job(config: RunConfig, settings: RobustSettings, population: str | No
     if config.reference.kind != "square":
         raise UsageError("--frequencies/--population need a square wave, not a step")
     wires = load_population(population) if population else Population()
+    wires.check(config.bench)  # before any work: a population of one run is refused
     # the journal is of one problem; more (or other) starts reuse the searches it holds
     problem = {k: v for k, v in asdict(settings).items() if k not in ("starts", "given",
                                                                       "compare")}
     header = {"settings": problem, "config": config.describe(),
-              "population": wires.describe()}
+              "population": wires.describe(config.bench)}
     with study_pool(cluster, workers, journal, header, progress=progress) as pool:
         result = robust_study(config, settings, wires, pool)
         reused = pool.reused

@@ -42,8 +42,24 @@ file's standard errors. The population file (YAML)::
       wire.convection: {relative: 0.20}
       wire.t_ambient:  {range: [20, 30]}   # uniform in [20, 30]
       surface.x2:      {normal: 0.0007}    # normal with this standard deviation, cut at 3 sd
+      wire.length:     {choice: [0.1, 0.12]}  # one of the values, each as likely
+      bench.current_delay: {choice: [0, 1, 2]}  # a bench parameter (its schema name,
+      bench.sensor_delay:  {range: [0, 2]}      # core/bench.py): choice, or range (a whole-
+      bench.sensor_noise:  {range: [0.02, 0.08]}  # number parameter: integers LOW..HIGH)
 
-Every bad entry is refused with one line naming the file, the entry and the value.
+Every bad entry is refused with one line naming the file, the entry and the value. The
+population ``nominal`` (``--population nominal``) is the thesis's wire with no tolerances: its
+members differ only in their noise seeds (below), so it needs a noisy bench.
+
+The bench (noise, delays: ``core/bench.py``) is the run's (``RunConfig.bench``, the CLI's
+``--sensor-noise`` etc.); each member may change it (``Member.bench``: schema name -> value).
+``Population.sample(n, seed, bench)`` draws the ``bench.*`` entries of member i from
+``default_rng([16, seed])`` and, when the member's bench has sensor noise (``sensor_noise`` or
+``temperature_noise`` > 0), its own ``noise_seed``: the i-th of ``default_rng([17, seed,
+noise_seed]).integers(0, 2**32, n)`` (``noise_seed``: the run's). So the robust cost is the
+expected cost over noise realisations (and delays), drawn the same on every engine; the wires
+are drawn as without a bench (``default_rng([15, seed])``), and a perfect bench without
+``bench.*`` entries draws nothing: the members, and the search, of before.
 """
 
 from __future__ import annotations
@@ -56,6 +72,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sma_nodes.core.bench import BenchSetup, bench_specs
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.costs import COSTS
 from sma_nodes.core.optimise import (
@@ -73,9 +90,14 @@ from sma_nodes.errors import ParameterError, SmaError
 
 AGGREGATES = ("mean", "max", "weighted")
 RISKS = "mean, worst or cvar:A with 0 < A < 1"
-KINDS = ("relative", "range", "normal")
+KINDS = ("relative", "range", "normal", "choice")
+BENCH_KINDS = ("range", "choice")  # a bench entry's value is drawn, not varied about a base
 NORMAL_CUT = 3.0  # normal draws are cut at +-3 standard deviations (a wire stays physical)
 GROUPS = {"wire": Wire, "surface": FodSurface}
+BENCH = "bench"  # the group of the bench's parameters (by schema name, core/bench.py)
+BENCH_SPECS = {spec.name: spec for spec in bench_specs()}
+NOMINAL = "nominal"  # --population nominal: the thesis's wire, no tolerances (noise seeds only)
+SEED_SPACE = 2**32  # noise seeds drawn in [0, 2**32): Sensors.seed's range
 RESAMPLE = 100  # draws that may break a constraint (e.g. a_f > a_s) before giving up
 # The population is drawn (and held) whole before the search: 1,000 wires are drawn in ~2 s
 # and hold ~0.5 MiB (10,000: 20 s on the 2-core machine under load), and one evaluation is
@@ -101,17 +123,23 @@ def vector_configure(config: RunConfig, x: Sequence[float]) -> RunConfig:
 class Tolerance:
     """How one field of the wire (``group`` "wire") or surface ("surface") varies."""
 
-    group: str
-    name: str
-    kind: str  # relative: uniform in base*(1 +- a); range: uniform in [a, b]; normal: sd a
-    a: float
+    group: str  # wire, surface or bench
+    name: str  # the field's name (bench: the parameter's schema name)
+    kind: str  # relative: uniform in base*(1 +- a); range: uniform in [a, b]; normal: sd a;
+    a: float  # choice: one of values
     b: float = 0.0
+    values: tuple = ()  # choice: the values
+    whole: bool = False  # range of a whole-number parameter: an integer in a..b
 
-    def draw(self, base: float, rng: np.random.Generator) -> float:
+    def draw(self, base: float, rng: np.random.Generator):
         if self.kind == "relative":
             return float(base * (1.0 + rng.uniform(-self.a, self.a)))
         if self.kind == "range":
+            if self.whole:
+                return int(rng.integers(int(self.a), int(self.b), endpoint=True))
             return float(rng.uniform(self.a, self.b))
+        if self.kind == "choice":
+            return self.values[int(rng.integers(len(self.values)))]
         return float(base + self.a * np.clip(rng.standard_normal(), -NORMAL_CUT, NORMAL_CUT))
 
     def describe(self) -> str:
@@ -119,6 +147,8 @@ class Tolerance:
             return f"{self.group}.{self.name} +-{100 * self.a:g} %"
         if self.kind == "range":
             return f"{self.group}.{self.name} in [{self.a:g}, {self.b:g}]"
+        if self.kind == "choice":
+            return f"{self.group}.{self.name} one of {list(self.values)}"
         return f"{self.group}.{self.name} sd {self.a:g}"
 
 
@@ -129,10 +159,17 @@ DEFAULT_TOLERANCES = (Tolerance("wire", "diameter", "relative", 0.05),
 
 @dataclass(frozen=True)
 class Member:
-    """One wire of a population: its heating model and its hysteresis surface."""
+    """One wire of a population: its heating model, its hysteresis surface and what it
+    changes of the run's bench (schema name -> value pairs: its noise seed, a delay drawn;
+    none: the run's bench)."""
 
     wire: Wire
     surface: FodSurface
+    bench: tuple[tuple[str, object], ...] = ()
+
+    def bench_of(self, bench: BenchSetup) -> BenchSetup:
+        """The run's ``bench`` as this member has it."""
+        return bench.with_values(**dict(self.bench)) if self.bench else bench
 
 
 @dataclass(frozen=True)
@@ -141,17 +178,54 @@ class Population:
     tolerances: tuple[Tolerance, ...] = DEFAULT_TOLERANCES
     source: str = "the thesis's wire"
 
-    def sample(self, count: int, seed: int | None) -> tuple[Member, ...]:
-        """``count`` wires drawn with ``seed`` (the same seed, the same wires)."""
+    @property
+    def wire_tolerances(self) -> tuple[Tolerance, ...]:
+        return tuple(t for t in self.tolerances if t.group != BENCH)
+
+    @property
+    def bench_tolerances(self) -> tuple[Tolerance, ...]:
+        return tuple(t for t in self.tolerances if t.group == BENCH)
+
+    def check(self, bench: BenchSetup | None) -> None:
+        """Refuse a population whose members would all be the same run."""
+        if not self.tolerances and not (bench is not None and bench.noisy):
+            raise ParameterError("population", self.source, "has no tolerances, so its "
+                                 "members differ only in their noise seeds: the bench needs "
+                                 "noise (e.g. --sensor-noise 0.05)")
+
+    def sample(self, count: int, seed: int | None,
+               bench: BenchSetup | None = None) -> tuple[Member, ...]:
+        """``count`` wires drawn with ``seed`` (the same seed, the same wires); with the run's
+        ``bench``, each with its noise seed (if the bench is noisy) and its ``bench.*``
+        entries drawn (see the module doc)."""
         check_samples(count)
-        rng = np.random.default_rng([15, 0 if seed is None else int(seed)])
-        return tuple(self._draw(rng) for _ in range(count))
+        self.check(bench)
+        seed = 0 if seed is None else int(seed)
+        rng = np.random.default_rng([15, seed])
+        members = tuple(self._draw(rng) for _ in range(count))
+        if bench is None and not self.bench_tolerances:
+            return members
+        draws = self._draw_benches(count, seed, bench or BenchSetup())
+        return tuple(replace(m, bench=d) for m, d in zip(members, draws))
+
+    def _draw_benches(self, count: int, seed: int, bench: BenchSetup) -> list[tuple]:
+        rng = np.random.default_rng([16, seed])
+        seeds = np.random.default_rng([17, seed, bench.sensors.seed]).integers(
+            0, SEED_SPACE, count)
+        base = bench.values()
+        draws = []
+        for k in range(count):
+            values = {t.name: t.draw(base[t.name], rng) for t in self.bench_tolerances}
+            if bench.with_values(**values).noisy:
+                values["noise_seed"] = int(seeds[k])
+            draws.append(tuple(values.items()))
+        return draws
 
     def _draw(self, rng: np.random.Generator) -> Member:
         error = None
         for _ in range(RESAMPLE):
             values = {"wire": {}, "surface": {}}
-            for t in self.tolerances:
+            for t in self.wire_tolerances:
                 base = getattr(getattr(self.base, t.group), t.name)
                 values[t.group][t.name] = t.draw(base, rng)
             try:
@@ -162,12 +236,28 @@ class Population:
         raise SmaError(f"{self.source}: {RESAMPLE} draws in a row broke a constraint of the "
                        f"wire (last: {error}); narrow the tolerances")
 
-    def describe(self) -> str:
-        return f"{self.source}: " + ", ".join(t.describe() for t in self.tolerances)
+    def describe(self, bench: BenchSetup | None = None) -> str:
+        """The population in words (with the run's ``bench``: whether noise seeds are drawn;
+        the text of before for a perfect bench)."""
+        text = f"{self.source}: " + (", ".join(t.describe() for t in self.tolerances)
+                                     or "no tolerances")
+        if bench is not None and (bench.noisy or any(
+                bench.with_values(**{t.name: v}).noisy for t in self.bench_tolerances
+                for v in (t.values or (t.b,)))):
+            text += "; a noise seed per wire"
+        return text
 
 
 def _field_group(path: str, key: str) -> tuple[str, str]:
     group, _, name = key.rpartition(".")
+    if group == BENCH:
+        if name not in BENCH_SPECS:
+            raise SmaError(f"{path}: {key}: not a bench parameter (use bench.<name>, a "
+                           "parameter of docs/bench.md, e.g. bench.current_delay)")
+        if name == "noise_seed":
+            raise SmaError(f"{path}: {key}: is drawn for every wire when the bench is noisy "
+                           "(from --seed and --noise-seed): not a tolerance")
+        return group, name
     if group:
         if group not in GROUPS or name not in {f.name for f in fields(GROUPS[group])}:
             raise SmaError(f"{path}: {key}: not a field (use wire.<field> or surface.<field>)")
@@ -184,12 +274,43 @@ def _number(path: str, key: str, value: object) -> float:
     return float(value)
 
 
+def _bench_tolerance(path: str, key: str, name: str, kind: str, value: object) -> Tolerance:
+    """A ``bench.<name>`` entry, every value it can draw checked against the schema."""
+    spec = BENCH_SPECS[name]
+    if not isinstance(value, list) or not value or (kind == "range" and len(value) != 2):
+        raise SmaError(f"{path}: {key}.{kind} = {value!r}: must be "
+                       + ("[LOW, HIGH]" if kind == "range" else "a list [V1, V2, ...]"))
+    if kind == "range" and spec.kind is str:
+        raise SmaError(f"{path}: {key}.range = {value!r}: {name} is one of "
+                       f"{list(spec.choices or ())}: use {{choice: [...]}}")
+    try:
+        values = tuple(spec.check(v) for v in value)
+    except ParameterError as bad:
+        raise SmaError(f"{path}: {key}.{kind} = {value!r}: {bad}") from None
+    if kind == "choice":
+        return Tolerance(BENCH, name, kind, 0.0, values=values)
+    if not values[0] < values[1]:
+        raise SmaError(f"{path}: {key}.range = {value!r}: needs LOW < HIGH")
+    return Tolerance(BENCH, name, kind, float(values[0]), float(values[1]),
+                     whole=spec.kind is int)
+
+
 def _tolerance(path: str, key: str, spec: object) -> Tolerance:
     group, name = _field_group(path, key)
-    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in KINDS:
-        raise SmaError(f"{path}: {key} = {spec!r}: must be {{relative: F}}, "
-                       "{range: [LOW, HIGH]} or {normal: SD}")
+    kinds = BENCH_KINDS if group == BENCH else KINDS
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in kinds:
+        raise SmaError(f"{path}: {key} = {spec!r}: must be " + (
+            "{choice: [V1, V2, ...]} or {range: [LOW, HIGH]} (a bench parameter)"
+            if group == BENCH else "{relative: F}, {range: [LOW, HIGH]}, {normal: SD} or "
+            "{choice: [V1, V2, ...]}"))
     kind, value = next(iter(spec.items()))
+    if group == BENCH:
+        return _bench_tolerance(path, key, name, kind, value)
+    if kind == "choice":
+        if not isinstance(value, list) or not value:
+            raise SmaError(f"{path}: {key}.choice = {value!r}: must be a list [V1, V2, ...]")
+        return Tolerance(group, name, kind, 0.0,
+                         values=tuple(_number(path, f"{key}.choice", v) for v in value))
     if kind == "range":
         if not isinstance(value, list) or len(value) != 2:
             raise SmaError(f"{path}: {key}.range = {value!r}: must be [LOW, HIGH]")
@@ -212,7 +333,10 @@ def standard_error_tolerances(path: str, errors: object) -> tuple[Tolerance, ...
 
 
 def load_population(path: str | Path) -> Population:
-    """A population file, or a wire file whose fit has standard errors (see the module doc)."""
+    """A population file, or a wire file whose fit has standard errors, or ``nominal`` (the
+    thesis's wire with no tolerances; see the module doc)."""
+    if str(path) == NOMINAL:
+        return Population(tolerances=(), source="the thesis's wire (nominal)")
     path = Path(path)
     document = read_yaml(path, "population file")
     if isinstance(document, dict) and set(document) & {"wire", "surface", "fit"}:
@@ -347,7 +471,8 @@ class BandObjective:
     def run_config(self, x: Sequence[float], member: Member, frequency: float) -> RunConfig:
         square = replace(self.config.reference, frequency=frequency)
         return self.configure(replace(self.config, reference=square, wire=member.wire,
-                                      surface=member.surface), x)
+                                      surface=member.surface,
+                                      bench=member.bench_of(self.config.bench)), x)
 
     def errors(self, x: Sequence[float]) -> np.ndarray:
         """e_n[wire, frequency] of ``x``."""
@@ -460,7 +585,7 @@ class RobustResult:
     wall_time_s: float
 
     def summary(self) -> dict:
-        return {"frequencies": list(self.settings.frequencies), "cost": self.settings.cost,
+        data = {"frequencies": list(self.settings.frequencies), "cost": self.settings.cost,
                 "aggregate": self.settings.aggregate, "risk": self.settings.risk,
                 "population": self.population, "wires": len(self.objective.members),
                 "seed": self.settings.seed,
@@ -468,6 +593,10 @@ class RobustResult:
                 "nominal": self.nominal.summary(self.objective) if self.nominal else None,
                 "per_frequency": [c.summary(self.objective) for c in self.per_frequency],
                 "runs": self.runs, "wall_time_s": self.wall_time_s}
+        if any(m.bench for m in self.objective.members):
+            # what each wire changes of the run's bench (its noise seed, delays drawn)
+            data["bench_draws"] = [dict(m.bench) for m in self.objective.members]
+        return data
 
 
 def spread(errors: np.ndarray, objective: BandObjective) -> dict:
@@ -504,7 +633,7 @@ def robust_study(config: RunConfig, settings: RobustSettings,
     optima (base wire, one frequency each), every one evaluated on the whole population."""
     began = time.perf_counter()
     population = population or Population()
-    members = population.sample(settings.samples, settings.seed)
+    members = population.sample(settings.samples, settings.seed, config.bench)
     objective = BandObjective(config, settings.frequencies, members, settings.cost,
                               settings.aggregate, settings.weights, settings.risk)
     runs = 0
@@ -530,5 +659,5 @@ def robust_study(config: RunConfig, settings: RobustSettings,
     for controller, errors in zip(controllers, results):
         controller.errors = np.asarray(errors)
     runs += len(controllers) * objective.runs_per_evaluation
-    return RobustResult(settings, population.describe(), objective, robust, nominal,
+    return RobustResult(settings, population.describe(config.bench), objective, robust, nominal,
                         per_frequency, runs, time.perf_counter() - began)

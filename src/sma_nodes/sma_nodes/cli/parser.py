@@ -230,11 +230,15 @@ def add_robust_arguments(parser: argparse.ArgumentParser) -> None:
                        help="of e_n over the band, per wire")
     group.add_argument("--weights", metavar="W1,W2,...", help="--aggregate weighted: one "
                        "weight a frequency")
-    group.add_argument("--population", metavar="FILE", help="a population file (tolerances) "
-                       "or a fitted wire file (its standard errors); default: the thesis's "
-                       "wire, diameter +-5 %%, convection +-20 %%, ambient 20-30 °C")
+    group.add_argument("--population", metavar="FILE", help="a population file (tolerances, "
+                       "bench.* entries such as bench.current_delay: {choice: [0, 1, 2]}) or "
+                       "a fitted wire file (its standard errors) or nominal (the thesis's "
+                       "wire only: noise seeds drawn); default: the thesis's wire, diameter "
+                       "+-5 %%, convection +-20 %%, ambient 20-30 °C")
     group.add_argument("--population-samples", type=int, metavar="N",
-                       help="wires drawn (seeded by --seed; default 16)")
+                       help="wires drawn (seeded by --seed; default 16); on a noisy bench "
+                       "(--sensor-noise etc.) each with its own noise seed (from --seed and "
+                       "--noise-seed)")
     group.add_argument("--risk", default="mean", help=f"over the wires: {RISKS}")
     group.add_argument("--robust-only", action="store_true", help="skip the nominal and "
                        "per-frequency optima it is compared with")

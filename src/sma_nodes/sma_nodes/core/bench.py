@@ -39,7 +39,7 @@ import numpy as np
 
 from sma_nodes.core import kernel
 from sma_nodes.core.params import Wire, _Validated
-from sma_nodes.core.schema import param, specs
+from sma_nodes.core.schema import build, dump, param, specs
 from sma_nodes.errors import ParameterError
 
 SCORES = ("wire", "measured")
@@ -175,6 +175,25 @@ class BenchSetup:
         plain = replace(_DEFAULTS[Sensors], seed=self.sensors.seed, score=self.sensors.score)
         return not (self.sensors == plain and is_default(self.actuator)
                     and is_default(self.environment) and is_default(self.faults))
+
+    @property
+    def noisy(self) -> bool:
+        """Whether a sensor has noise (so that ``noise_seed`` changes the run)."""
+        return self.sensors.noise > 0.0 or self.sensors.t_noise > 0.0
+
+    def values(self) -> dict:
+        """Flat parameter values by schema name (``current_delay``, ``noise_seed``)."""
+        return {key: value for name in GROUPS for key, value in dump(getattr(self, name)).items()}
+
+    def with_values(self, **values) -> BenchSetup:
+        """This bench with parameters changed by their schema names (checked: a bad value is
+        ParameterError naming it)."""
+        merged = self.values()
+        unknown = sorted(set(values) - set(merged))
+        if unknown:
+            raise ParameterError(unknown[0], values[unknown[0]], "is not a bench parameter")
+        merged.update(values)
+        return BenchSetup(**{name: build(cls, merged) for name, cls in GROUPS.items()})
 
     def describe(self) -> dict:
         """The groups that differ from their defaults (a perfect bench: {})."""
