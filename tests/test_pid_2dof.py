@@ -65,6 +65,21 @@ def test_back_calculation_unwinds_geometrically_while_clamped():
         assert pid.state[0] == pytest.approx(e * 29 * dt)
 
 
+def test_back_calculation_faster_than_a_sample_closes_the_excess_in_one_step():
+    """tt below the sample interval: the gain dt/tt is capped at 1, so A_k is the whole excess
+    of the sample before (here a constant 1 - kp e) and the current stays finite and clamped
+    for any tt > 0 (forward Euler's dt/tt > 2 diverged: NaN at tt = 1e-4 s)."""
+    kp, e = 0.5, 10.0
+    for tt in (1e-3, 5e-4, 1e-6, 1e-12):
+        pid = Controller(Pid2DofParams(kp=kp, ki=0.0, kd=0.0, tt=tt))
+        for k in range(50):
+            assert pid.step(12.0, 12.0 - e, k * MS) == 1.0
+            assert pid.state[6] == pytest.approx(0.0 if k == 0 else 1.0 - kp * e, rel=1e-12)
+    params = Pid2DofParams(kp=7.0, ki=2.0, kd=5.0, tt=1e-5)
+    run = simulate(RunConfig(SquareWave(0.25, 2), params), keep_trajectory=True).trajectory
+    assert np.isfinite(run.current).all() and run.current.min() >= 0.0
+
+
 def test_every_sample_of_a_run_with_all_features_is_its_definition():
     params = Pid2DofParams(kp=2.0, ki=0.8, kd=0.3, tf=0.05, b_weight=0.6, c_weight=0.2, tt=0.5)
     run = simulate(RunConfig(SquareWave(0.25, 2), params), keep_trajectory=True).trajectory

@@ -24,9 +24,11 @@ bit: tf = 0, b = c = 1 (``b_weight``, ``c_weight``), tt = 0 (tested).
   filter 1 / (tf s + 1) discretised by backward Euler: D_k = (tf D_{k-1} + dt raw_k) / (tf + dt);
   tf = 0 is the raw difference (``pid``'s). c = 0 is the derivative on the measurement alone
   (no derivative kick when the reference steps), c = 1 on the error;
-* A: back-calculation (Astrom & Hagglund): A_k = A_{k-1} + dt (u_sat - u)_{k-1} / tt, which
-  unwinds the integral while the output is clamped; tt = 0 is none (the output clamped, the
-  integral free: ``pid``'s). Reset with the integral.
+* A: back-calculation (Astrom & Hagglund): A_k = A_{k-1} + min(dt / tt, 1) (u_sat - u)_{k-1},
+  which unwinds the integral while the output is clamped; tt = 0 is none (the output clamped,
+  the integral free: ``pid``'s). Reset with the integral. The gain is capped at 1 (for tt < dt
+  the correction closes the whole excess in one sample): forward Euler's dt / tt above 2 would
+  make A grow without bound (tt <= 1e-4 s gave NaN currents and ended searches).
 
 Conditional integration is not offered: in this search space it would be a discrete switch,
 and back-calculation with a small tt approaches it.
@@ -83,7 +85,7 @@ def pid_2dof_step(params, state, reference, contraction, t_ns, limits):
         if params[3] != 0.0:
             derivative = (params[3] * state[5] + dt * derivative) / (params[3] + dt)
         if params[6] != 0.0:
-            state[6] += dt * state[7] / params[6]
+            state[6] += min(dt / params[6], 1.0) * state[7]
     state[1] = error
     state[2] = weighted
     state[3] = t_ns
