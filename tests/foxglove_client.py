@@ -92,11 +92,14 @@ class FoxgloveClient:
         try:
             chunk = self.sock.recv(65536)
         except TimeoutError:
-            return False
-        if not chunk:
+            chunk = None  # what is buffered is handled all the same (below)
+        if chunk == b"":
             self.closed = True
             return False
-        self.buffer += chunk
+        had = bool(self.buffer)  # e.g. frames that came with the handshake's reply
+        self.buffer += chunk or b""
+        if not chunk and not had:
+            return False
         while (frame := self._frame()) is not None:
             fin, opcode, data = frame
             if opcode == 0x9:

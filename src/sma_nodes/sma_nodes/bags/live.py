@@ -55,6 +55,15 @@ class LiveView:
 
         self.rate = float(rate)
         self.context = foxglove.Context()  # its own: channels and server of this view only
+        # the channels before the server: a viewer that connects at once gets them all in its
+        # first advertisement (made after it, one could be missing from a client connected in
+        # between: seen under load, a client waiting 30 s for /diagnostics)
+        self.channels = {key: foxglove.Channel("/" + key, schema=_schema(foxglove, kind),
+                                               message_encoding="cdr", context=self.context)
+                         for key, kind in topics.SIGNALS.items()}
+        self.diagnostics = foxglove.Channel(topics.DIAGNOSTICS, message_encoding="cdr",
+                                            schema=_schema(foxglove, topics.DIAGNOSTIC_ARRAY),
+                                            context=self.context)
         try:
             self.server = foxglove.start_server(name="sma_nodes live", host=host, port=port,
                                                 context=self.context)
@@ -62,12 +71,6 @@ class LiveView:
             raise ParameterError("live_port", port,
                                  f"cannot serve on {host}:{port} ({error})") from None
         self.host, self.port = host, self.server.port
-        self.channels = {key: foxglove.Channel("/" + key, schema=_schema(foxglove, kind),
-                                               message_encoding="cdr", context=self.context)
-                         for key, kind in topics.SIGNALS.items()}
-        self.diagnostics = foxglove.Channel(topics.DIAGNOSTICS, message_encoding="cdr",
-                                            schema=_schema(foxglove, topics.DIAGNOSTIC_ARRAY),
-                                            context=self.context)
         self.forwarded = dict.fromkeys(topics.SIGNALS, 0)
         self.slots: dict[str, int | None] = dict.fromkeys(topics.SIGNALS)
         self.run_ns = 0  # the run's time as last written (stamps /diagnostics)
