@@ -167,9 +167,9 @@ def run_bench(quick: bool = False, log=print) -> dict:
 
     figures.update(_cluster_figures(cost, default_workers(), log))
     figures.update(_bag_figures(log))
-    figures.update(_graph_figures(log))
+    figures.update(_graph_figures(log, cycles=1 if quick else 4))
     figures.update(_evaluation_figures(log, evaluations=1 if quick else 6))
-    figures.update(_live_figures(log, pairs=1 if quick else 5))
+    figures.update(_live_figures(log, pairs=1 if quick else 5, cycles=1 if quick else 2))
     figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
     if not quick:
 
@@ -229,12 +229,13 @@ def _bag_figures(log) -> dict:
             "mcap_read_rosbags_msgs_per_s": count / rosbags_s}
 
 
-def _graph_figures(log) -> dict:
+def _graph_figures(log, cycles: int = 4) -> dict:
     """Lockstep steps/s through the graph - node processes with either executor, and the
     composed rig - next to the bare rclpy round trip measured in the same run (a lockstep
-    step is five messages, so the round trip bounds it)."""
+    step is eight messages, so the round trip bounds it). ``cycles`` of 0.25 Hz: 2,200 steps
+    each (``--quick``: one)."""
     figures = {}
-    config = RunConfig(SquareWave(0.25, 4), Gains(1.1477, 0.4265, 1.346))  # 8,800 steps
+    config = RunConfig(SquareWave(0.25, cycles), Gains(1.1477, 0.4265, 1.346))
     patient = 60.0  # peer timeout: a loaded machine must slow the figure, not fail it
     for key, make in (("single", lambda: Rig(config, executor="single", timeout=patient)),
                       ("events", lambda: Rig(config, executor="events", timeout=patient)),
@@ -331,12 +332,13 @@ def _median(values: list[float]) -> float:
     return sorted(values)[len(values) // 2]
 
 
-def _live_figures(log, pairs: int = 5) -> dict:
+def _live_figures(log, pairs: int = 5, cycles: int = 2) -> dict:
     """The lockstep slowdown of the live view (``Rig(live=...)``, no viewer connected): wall
-    time of the run of ``sma-rig rig --frequency 0.25 --cycles 2`` (4,400 steps) without and
-    with it, in alternating pairs on fresh rigs; the ratio of the medians, and the CPU time a
-    step of the runner's process (client, recorder and the view), median of each side."""
-    config = RunConfig(SquareWave(0.25, 2), Gains(1.1477, 0.4265, 1.346))
+    time of the run of ``sma-rig rig --frequency 0.25 --cycles 2`` (4,400 steps; ``--quick``:
+    1 cycle) without and with it, in alternating pairs on fresh rigs; the ratio of the medians,
+    and the CPU time a step of the runner's process (client, recorder and the view), median of
+    each side."""
+    config = RunConfig(SquareWave(0.25, cycles), Gains(1.1477, 0.4265, 1.346))
     walls: dict[str, list[float]] = {"without": [], "with": []}
     cpu: dict[str, list[float]] = {"without": [], "with": []}
     for _ in range(pairs):

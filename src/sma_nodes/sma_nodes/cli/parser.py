@@ -446,7 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
     ctl.set_defaults(handler="cmd_controllers")
 
     bench = commands.add_parser("bench", help="measure speed and memory on this machine")
-    bench.add_argument("--quick", action="store_true", help="skip the study and the 1-hour run")
+    bench.add_argument("--quick", action="store_true", help="skip the study and the 1-hour "
+                       "run; shorter graph, live and realtime runs")
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--optimiser", action="store_true",
                        help="the optimiser's benchmark instead (benchmarks/optimiser_suite.py: "

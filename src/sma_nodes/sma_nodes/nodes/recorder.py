@@ -69,8 +69,11 @@ class RecorderNode(RigNode):
                      "of run_config)")
         self.declare("learn_timeout", 10.0, "seconds to wait for the rig's parameter services "
                      "when learning the run record", 0.1, 3600.0)
-        self.declare("stamp", "step", "step: log each message at the sim time of its step "
-                     "(lockstep); receipt: at its time of arrival", choices=("step", "receipt"))
+        # read once: it was a parameter lookup for every message recorded
+        self.by_receipt = self.declare(
+            "stamp", "step", "step: log each message at the sim time of its step (lockstep); "
+            "receipt: at its time of arrival", choices=("step", "receipt"),
+            read_only=True) == "receipt"
         if not self.param("path"):
             raise ValueError("recorder: parameter 'path' (the bag folder) is required")
         self.keep = keep
@@ -225,20 +228,22 @@ class RecorderNode(RigNode):
             self.learn()
         self.counts[key] += 1
         try:
-            if self.param("stamp") == "receipt":
+            if self.by_receipt:
                 self.write(key, self.get_clock().now().nanoseconds, raw)
                 return
             if key == topics.CLOCK:
                 self.clock_times.append(clock_ns_of(raw))
             self.queues[key].append(raw)
-            self.flush()
+            self.flush(None if key == topics.CLOCK else key)
         except OSError as error:  # disk full, file too large: one line, not a callback stack
             self.error = f"{self.writer.file_path}: {error.strerror or error}"
             self.get_logger().error(f"recording stopped: {self.error}")
 
-    def flush(self) -> None:
-        """Write every queued message whose step's clock tick has arrived."""
-        for key, queue in self.queues.items():
+    def flush(self, only: str | None = None) -> None:
+        """Write every queued message (of topic ``only``; None: of every topic, as after a clock
+        tick) whose step's clock tick has arrived. Only a tick can release another topic's
+        queue: after each flush a queue is empty or waits for a tick."""
+        for key, queue in ((only, self.queues[only]),) if only else self.queues.items():
             written = self.counts[key] - len(queue)
             while queue and written < len(self.clock_times):
                 self.write(key, self.clock_times[written], queue.popleft())
