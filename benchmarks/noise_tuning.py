@@ -30,8 +30,8 @@ that no search saw (``--first-held-out``, ``--first-held-out`` + 1, ...). Rows:
 
 Rows 4-5 call the objective ``sma-rig optimise`` builds (``BandObjective``, the members of
 ``Population.sample``) through the API, with the search narrowed to (kp, ki, kd, tf): the CLI
-searches all seven parameters of pid-2dof, and its anti-windup diverges for tt below about half
-a sample interval (NaN current: the run is refused, and the search with it).
+searches all seven parameters of pid-2dof (whose anti-windup, when the table was measured,
+diverged for tt below about half a sample interval and ended such searches; capped since).
 
 Prints the Markdown table and writes everything to ``--out`` (JSON)::
 

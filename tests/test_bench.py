@@ -25,7 +25,7 @@ def test_bench_quick_reports_the_figures(domain):  # minutes on a loaded machine
         assert 0.0 <= realtime["answered_fraction"] <= 1.0, key
         assert realtime["p99_period_error_ms"] >= 0.0 and realtime["steps"] > 0, key
         assert abs(realtime["drift"]) < 1e-6, key  # integrates over the wall time that passed
-    assert figures["scalar_steps"] == 19_000
+    assert figures["scalar_steps"] == 19_000 and figures["quick"] is True
     from sma_nodes.core.controllers import names
     assert sorted(figures["scalar_by_controller"]) == sorted(names())  # every controller
     for name, kernel in figures["scalar_by_controller"].items():

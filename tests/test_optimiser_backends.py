@@ -99,7 +99,10 @@ def listener(domain, tmp_path):
             started.append(subprocess.Popen(
                 [sys.executable, Path(__file__).with_name("latched_listener.py"), *topics],
                 stdout=out, stdin=subprocess.DEVNULL,
-                env={**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)}))
+                # UDP only, as every process this module kills (conftest: this profile
+                # replaces the tests' own, which sets the transports)
+                env={**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(lease),
+                     "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}))
         return started[-1], heard
 
     yield start

@@ -108,13 +108,33 @@ def test_population_file_ranges_base_and_standard_errors(tmp_path):
     ("bogus: 1\n", "unknown key(s) ['bogus']"),
     ("standard_errors: true\ntolerances:\n  x2: {normal: 0.1}\n", "needs a fitted 'base'"),
     ("[1, 2]\n", "got list"),
+    # bench.* entries (a bench parameter drawn a member) and choice
+    ("tolerances:\n  bench.current_delay: {relative: 0.1}\n",
+     "bench.current_delay = {'relative': 0.1}: must be {choice"),
+    ("tolerances:\n  bench.current_delay: {choice: [0, -1]}\n",
+     "current_delay = -1: must be in [0, 100000]"),
+    ("tolerances:\n  bench.current_delay: {range: [0, 1.5]}\n",
+     "current_delay = 1.5: must be a whole number"),
+    ("tolerances:\n  bench.current_delay: {choice: []}\n",
+     "bench.current_delay.choice = []: must be a list"),
+    ("tolerances:\n  bench.sensor_noise: {range: [0.1, 0.1]}\n",
+     "needs LOW < HIGH"),
+    ("tolerances:\n  bench.score: {range: [0, 1]}\n",
+     "use {choice: [...]}"),
+    ("tolerances:\n  bench.colour: {choice: [1]}\n",
+     "bench.colour: not a bench parameter"),
+    ("tolerances:\n  bench.noise_seed: {choice: [1, 2]}\n",
+     "bench.noise_seed: is drawn for every wire"),
+    ("tolerances:\n  wire.length: {choice: [0.3, x]}\n",
+     "wire.length.choice = 'x': must be a finite number"),
 ])
 def test_bad_population_files_are_refused_with_one_line(tmp_path, text, fragment):
     path = tmp_path / "pop.yaml"
     path.write_text(text)
-    with pytest.raises(SmaError, match=None) as error:
+    with pytest.raises(SmaError) as error:
         load_population(path)
-    assert fragment in str(error.value) and "\n" not in str(error.value)
+    assert str(error.value).startswith(f"{path}: ") and "\n" not in str(error.value)
+    assert fragment in str(error.value)
 
 
 def test_impossible_tolerances_name_the_constraint():
@@ -301,27 +321,6 @@ def test_drawn_delays_reach_each_members_run(tmp_path):
     by_hand = simulate(RunConfig(SquareWave(0.25, 1), Gains(*PID), bench=BenchSetup(
         Sensors(delay=3), Actuator(delay=2)))).costs.value("j1", True)
     assert objective.nominal(member)(PID) == by_hand
-
-
-@pytest.mark.parametrize("entry, fragment", [
-    ("bench.current_delay: {relative: 0.1}",
-     "bench.current_delay = {'relative': 0.1}: must be {choice"),
-    ("bench.current_delay: {choice: [0, -1]}", "current_delay = -1: must be in [0, 100000]"),
-    ("bench.current_delay: {range: [0, 1.5]}", "current_delay = 1.5: must be a whole number"),
-    ("bench.current_delay: {choice: []}", "bench.current_delay.choice = []: must be a list"),
-    ("bench.sensor_noise: {range: [0.1, 0.1]}", "needs LOW < HIGH"),
-    ("bench.score: {range: [0, 1]}", "use {choice: [...]}"),
-    ("bench.colour: {choice: [1]}", "bench.colour: not a bench parameter"),
-    ("bench.noise_seed: {choice: [1, 2]}", "bench.noise_seed: is drawn for every wire"),
-    ("wire.length: {choice: [0.3, x]}", "wire.length.choice = 'x': must be a finite number"),
-])
-def test_bad_bench_entries_are_refused_with_one_line(tmp_path, entry, fragment):
-    path = tmp_path / "pop.yaml"
-    path.write_text(f"tolerances:\n  {entry}\n")
-    with pytest.raises(SmaError) as error:
-        load_population(path)
-    assert str(error.value).startswith(f"{path}: ") and "\n" not in str(error.value)
-    assert fragment in str(error.value)
 
 
 def test_cli_bad_bench_entry_or_noiseless_nominal_is_refused_before_any_work(tmp_path):

@@ -1,9 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- The tests' Fast DDS participants: Fast DDS's default transports (shared memory, then UDPv4) with 4 MiB UDP socket buffers.
-     The system's default socket buffer (net.core.rmem_default, 208 KiB) is too small for a
+     The system's default socket buffer (net.core.rmem_default, 208 KiB) seems too small for a
      process with two rigs receiving eight topics a step from each under CPU load: 2 of 16 such
-     runs stalled with it, 0 of 32 with these (docs/reliability.md). Linux caps the size at
-     net.core.rmem_max. -->
+     runs stalled with it, 0 of 32 with these (docs/reliability.md; a correlation). Linux caps the size at
+     net.core.rmem_max / wmem_max (4 MiB on the machine measured; 208 KiB on a stock kernel). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>

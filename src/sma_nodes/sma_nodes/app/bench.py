@@ -121,7 +121,8 @@ def run_bench(quick: bool = False, log=print) -> dict:
     figures: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                                 f"Python {platform.python_version()}", "numba": HAVE_NUMBA,
                      # a shared machine: the load it was measured under (1, 5, 15 min)
-                     "load_average_start": list(os.getloadavg())}
+                     "load_average_start": list(os.getloadavg()),
+                     "quick": quick}  # shorter graph, live and realtime runs
     simulate(SCALAR)
     steps = simulate(SCALAR).steps
     run_s = best_time(lambda: simulate(SCALAR), 30)

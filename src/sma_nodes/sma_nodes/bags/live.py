@@ -56,8 +56,8 @@ class LiveView:
         self.rate = float(rate)
         self.context = foxglove.Context()  # its own: channels and server of this view only
         # the channels before the server: a viewer that connects at once gets them all in its
-        # first advertisement (made after it, one could be missing from a client connected in
-        # between: seen under load, a client waiting 30 s for /diagnostics)
+        # first advertisement (a channel made later is advertised to it too; this only closes
+        # a possible race)
         self.channels = {key: foxglove.Channel("/" + key, schema=_schema(foxglove, kind),
                                                message_encoding="cdr", context=self.context)
                          for key, kind in topics.SIGNALS.items()}

@@ -583,6 +583,7 @@ class RigNode(LifecycleNode):
 
 
 EXECUTORS = ("single", "events")
+SWEEP_MAX = 10_000  # messages a sweep takes from one subscription, at most
 
 
 def sweep(node: Node) -> int:
@@ -595,14 +596,18 @@ def sweep(node: Node) -> int:
     many messages behind for good; at the end of a run its last messages are never handled.
     Seen in a recorder: 36 of 3,430 ``contraction`` messages handled while 194 more were
     waiting in the reader, taken at once by a plain executor. A node's periodic tick sweeps
-    its subscriptions, so a lost event costs at most one tick, never a stalled run. Messages
-    are taken in order, through the subscription's own callback, in the executor's thread
-    (the tick is one of its timers), so nothing is handled twice or out of order.
+    its subscriptions, so a lost event costs at most one tick, not a stalled run. Messages
+    are taken in order per subscription (one subscription's backlog after another's: the rig's
+    nodes pair samples by count, not by arrival), through the subscription's own callback, in
+    the executor's thread (the tick is one of its timers), so none is handled twice; at most
+    ``SWEEP_MAX`` a subscription, so a publisher faster than its subscriber cannot hold the
+    thread. ``handle.take_message`` is the call rclpy's own executors make (rclpy has no public
+    take); every callback swept takes the message alone and is not a coroutine.
     """
     taken = 0
     for subscription in node.subscriptions:
         handle = subscription.handle
-        while True:
+        for _ in range(SWEEP_MAX):
             with handle:
                 message = handle.take_message(subscription.msg_type, subscription.raw)
             if message is None:

@@ -85,7 +85,8 @@ def pid_2dof_step(params, state, reference, contraction, t_ns, limits):
         if params[3] != 0.0:
             derivative = (params[3] * state[5] + dt * derivative) / (params[3] + dt)
         if params[6] != 0.0:
-            state[6] += min(dt / params[6], 1.0) * state[7]
+            # forward Euler (dt/tt as written before: the same bits), its gain capped at 1
+            state[6] += state[7] if dt >= params[6] else dt * state[7] / params[6]
     state[1] = error
     state[2] = weighted
     state[3] = t_ns
