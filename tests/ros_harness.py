@@ -48,13 +48,14 @@ def ros(domain):
     rclpy.try_shutdown(context=context)
 
 
-def spin_until(executor, condition, timeout: float = 60.0, what: str = "condition") -> None:
+def spin_until(executor, condition, timeout: float = 60.0, what="condition") -> None:
     """Spin until ``condition()``; the default deadline is generous: node processes take
     seconds to start (imports, cached kernels) and many more on a loaded machine."""
     deadline = time.monotonic() + timeout
     while not condition():
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            said = what() if callable(what) else what  # a callable: the state at the end
+            raise AssertionError(f"timed out after {timeout} s waiting for {said}")
         executor.spin_once(timeout_sec=0.05)
 
 

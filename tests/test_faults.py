@@ -140,7 +140,7 @@ def recorded_steps(bag: Path) -> int:
 
 @pytest.mark.timeout(600)
 def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
-    """SIGTERM or SIGINT to the runner at seeded moments of an 8-cycle run (the bag grown to a
+    """SIGTERM or SIGINT to the runner at seeded moments of a 16-cycle run (the bag grown to a
     random size): the bag is finished, and ``evaluate`` scores its whole cycles, saying so,
     equal to the in-process run of that many cycles (to 1e-12); the last sample whose pair is
     missing is dropped, never an error."""
@@ -150,8 +150,10 @@ def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
         work = tmp_path / f"run{k}"
         work.mkdir()
         bag = work / "run"
-        command = Command(work, "rig", "--frequency", "0.25", "--cycles", "8", "--timeout", "30",
-                          "--bag", str(bag))
+        # 16 cycles, stopped in cycles 2-5: the bag's complete chunks lag the run, and under
+        # load an 8-cycle run had finished its steps when the signal came (all 8 scored)
+        command = Command(work, "rig", "--frequency", "0.25", "--cycles", "16", "--timeout",
+                          "30", "--bag", str(bag))
         try:
             # in cycles 2-5, counted in the bag itself (its size per cycle depends on chunking)
             steps = rng.uniform(1.2, 4.5) * steps_per_cycle
@@ -170,12 +172,12 @@ def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
         recorded = read_bag(bag)
         paired = min(recorded.topic("reference").count(),
                      recorded.topic("wire/contraction").count())
-        assert 1 <= cycles < 8 and cycles == (paired - 1) // steps_per_cycle
+        assert 1 <= cycles < 16 and cycles == (paired - 1) // steps_per_cycle
         assert summary["inferred"]["partial"].startswith("a run stopped at t = ")
         assert summary["inferred"]["partial"].endswith(
             f"its {cycles} whole cycle(s), the first {cycles * steps_per_cycle + 1} of "
             f"{paired} samples "
-            "(the run record's run had 8)")
+            "(the run record's run had 16)")
         alone = simulate(RunConfig(SquareWave(0.25, cycles))).costs
         for name in ("j1", "j2", "j3"):
             assert summary[name] == pytest.approx(getattr(alone, name), rel=1e-12, abs=0)

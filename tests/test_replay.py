@@ -42,7 +42,8 @@ def test_replay_into_the_controller_alone_reproduces_the_currents(ros, start_nod
     replay = sma_rig_replay(str(SAMPLE), "--rate", rate, "--topics", "/clock", "reference",
                             "contraction")
     spin_until(executor, lambda: len(currents) == len(recorded), timeout=60,
-               what=f"{len(recorded)} currents (got {len(currents)})")
+               what=lambda: f"{len(recorded)} currents (got {len(currents)}; replay "
+               f"{'running' if replay.poll() is None else 'ended ' + str(replay.poll())})")
     elapsed = time.monotonic() - began
     assert replay.wait(timeout=30) == 0, replay.stderr.read()
     np.testing.assert_array_equal(currents, recorded)
