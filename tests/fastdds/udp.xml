@@ -2,7 +2,7 @@
 <!-- The tests' Fast DDS participants: UDPv4 only (a SIGKILLed process leaves no shared-memory segment) with 4 MiB socket buffers.
      The system's default socket buffer (net.core.rmem_default, 208 KiB) seems too small for a
      process with two rigs receiving eight topics a step from each under CPU load: 2 of 16 such
-     runs stalled with it, 0 of 32 with these (docs/reliability.md; a correlation). Linux caps the size at
+     runs stalled with it, 0 of 46 with 4 MiB (docs/reliability.md; a correlation). Linux caps the size at
      net.core.rmem_max / wmem_max (4 MiB on the machine measured; 208 KiB on a stock kernel). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
