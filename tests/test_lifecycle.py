@@ -152,7 +152,9 @@ def test_hand_started_nodes_are_configured_and_activated_through_lifecycle_servi
     samples = len(local.t_ns)
     spin_until(executor, lambda: status.get("plant", {}).get("state") in ("done", "failed")
                and len(recorded["current"]) >= samples - 1
-               and len(recorded["contraction"]) == samples, 180, "the run to finish")
+               and all(len(recorded[t]) == samples
+                       for t in ("clock", "reference", "contraction", "temperature")),
+               180, lambda: f"the run to finish: {({k: len(v) for k, v in recorded.items()})}")
     assert status["plant"]["state"] == "done", status["plant"]
     np.testing.assert_array_equal(np.array(recorded["clock"]), local.t_ns)
     for name in ("reference", "contraction", "temperature"):
