@@ -2,6 +2,7 @@
 works without numba; the numerical core imports nothing from ROS."""
 
 import json
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -102,3 +103,39 @@ def test_after_warm_up_nodes_and_runs_compile_nothing(tmp_path):
     assert {name for name, (hits, _misses) in stats.items() if hits} >= {
         "plant_step", "pid_step", "sliding_mode_step", "inverse_pid_step", "preisach_update",
         "preisach_reset", "run_steps"}
+
+
+def numba_loaded(pid: int) -> bool:
+    """Whether process ``pid`` has imported numba (its extension modules are mapped)."""
+    return "/numba/_dispatcher" in Path(f"/proc/{pid}/maps").read_text()
+
+
+@pytest.mark.skipif(not kernel.HAVE_NUMBA, reason="numba is not installed")
+def test_node_processes_step_the_model_interpreted_unless_asked_to_compile(ros, start_node,
+                                                                            monkeypatch):
+    """A plant node process steps its model without numba (one step a message: the compiler
+    would cost it its start-up and buys it nothing); ``SMA_NODES_NODE_NUMBA=1`` makes it
+    compile. The model is loaded (and stepped once) at configure, before the node is active."""
+    from rclpy.node import Node
+    from ros_harness import spin_until
+    from std_msgs.msg import String
+
+    from sma_nodes.nodes.base import STATUS_QOS
+
+    context, executor = ros
+    plain = start_node("plant", namespace="/plain")
+    monkeypatch.setenv("SMA_NODES_NODE_NUMBA", "1")
+    compiling = start_node("plant", namespace="/compiling")
+    probe = Node("probe", context=context)
+    executor.add_node(probe)
+    lifecycle: dict[str, str] = {}
+    for namespace in ("/plain", "/compiling"):
+        probe.create_subscription(String, f"{namespace}/plant/status", lambda m, n=namespace:
+                                  lifecycle.__setitem__(n, json.loads(m.data)["lifecycle"]),
+                                  STATUS_QOS)
+    spin_until(executor, lambda: lifecycle == {"/plain": "active", "/compiling": "active"},
+               120, lambda: f"both plants to be active: {lifecycle}")
+    assert not numba_loaded(plain.process.pid)
+    assert numba_loaded(compiling.process.pid)
+    for node in (plain, compiling):
+        assert node.stop(signal.SIGINT, 30) == 130, node.text()

@@ -40,6 +40,8 @@ from sma_nodes.nodes.base import STATUS_QOS, JobStopped, RigNode, run_task
 
 
 class OptimiserNode(RigNode):
+    interpreted_kernel = False  # its in-process backend runs whole simulations
+
     def __init__(self) -> None:
         super().__init__("optimiser")
         config.declare_reference(self)

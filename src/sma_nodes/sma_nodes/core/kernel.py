@@ -42,6 +42,7 @@ import threading
 _MARKED: dict[str, dict] = {}  # kernel function name -> its njit options
 _LOAD_LOCK = threading.Lock()
 _loaded = False
+_interpreted = False  # set by ``interpret``: this process runs the functions without numba
 
 
 def _jit(**options):
@@ -62,8 +63,8 @@ def _load() -> None:
         if _loaded:
             return
         try:  # the compiler is optional: the package works, slowly, without it
-            if os.environ.get("SMA_NODES_NO_NUMBA"):
-                raise ImportError("numba disabled by SMA_NODES_NO_NUMBA")
+            if os.environ.get("SMA_NODES_NO_NUMBA") or _interpreted:
+                raise ImportError("numba disabled by SMA_NODES_NO_NUMBA or interpret()")
             from numba import njit, types
 
             have = os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0")
@@ -93,6 +94,20 @@ def _load() -> None:
         for name, options in _MARKED.items():
             globals()[name] = njit(**options)(_SOURCES[name])
         _loaded = True
+
+
+def interpret() -> bool:
+    """Run this process's kernel interpreted (the same functions, numba never imported) if it
+    is not loaded yet; returns whether it will be. A node process calls this before its first
+    step (``nodes.base``): it steps the model once per message, ~10-30 us a step interpreted
+    against ~1 ms of ROS messaging a step, while numba would cost it ~1.2 s of CPU at start-up
+    (its import and the cache's load) and its memory. Interpreted and compiled runs give the
+    same numbers (tests/test_kernel_modes.py)."""
+    global _interpreted
+    with _LOAD_LOCK:
+        if not _loaded:
+            _interpreted = True
+        return _interpreted
 
 
 # Indices into FodSurface.packed()

@@ -23,6 +23,7 @@ cleanly on SIGINT and SIGTERM with either executor."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import time
@@ -61,6 +62,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from std_msgs.msg import Float64, String
 
 from sma_nodes import topics
+from sma_nodes.core import kernel
 from sma_nodes.core.schema import Spec
 from sma_nodes.errors import ParameterError, SmaError
 
@@ -188,6 +190,11 @@ class RigNode(LifecycleNode):
     hardware id. Its level is ERROR when the node failed, WARN when ``problems`` names any,
     else OK; the message is ``headline`` and the problems; the figures are ``figures``. It is
     built on a 1 Hz steady timer and at every ``set_state``, never per step."""
+
+    # A node process runs the model interpreted (``kernel.interpret``): one step a message
+    # costs it microseconds, numba's import and cache ~1.2 s of start-up. A node that runs
+    # whole simulations (the optimiser) compiles; ``SMA_NODES_NODE_NUMBA=1`` makes every one.
+    interpreted_kernel = True
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
@@ -673,6 +680,8 @@ def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
           body: Callable[[RigNode, rclpy.task.Future], int | None]) -> int:
     """init, build the node, run ``body(node, stop)``, destroy the node, shut down. Errors of
     this package end with one line and status 2."""
+    if node_class.interpreted_kernel and not os.environ.get("SMA_NODES_NODE_NUMBA"):
+        kernel.interpret()
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
     stop = install_signal_handlers()
