@@ -99,7 +99,7 @@ def _load() -> None:
 def interpret() -> bool:
     """Run this process's kernel interpreted (the same functions, numba never imported) if it
     is not loaded yet; returns whether it will be. A node process calls this before its first
-    step (``nodes.base``): it steps the model once per message, ~10-30 us a step interpreted
+    step (``nodes.base``): it steps the model once per message, 3-20 us a step interpreted
     against ~1 ms of ROS messaging a step, while numba would cost it ~1.2 s of CPU at start-up
     (its import and the cache's load) and its memory. Interpreted and compiled runs give the
     same numbers (tests/test_kernel_modes.py)."""
