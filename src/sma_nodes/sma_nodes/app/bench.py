@@ -151,7 +151,7 @@ def run_bench(quick: bool = False, log=print) -> dict:
         warm = _python(_FIRST_CALL, NUMBA_CACHE_DIR=cache)
     figures.update(first_call_s=cold["first_call_s"], first_call_cached_s=warm["first_call_s"])
     log(f"first call: {cold['first_call_s']:.2f} s compiling, {warm['first_call_s']:.2f} s cached")
-    figures.update(_startup_figures())
+    figures.update(_startup_figures(repeat=2 if quick else 5))
     log(f"start-up: sma-rig --help {figures['help_s']:.2f} s, argument error "
         f"{figures['argument_error_s']:.2f} s (a bare interpreter: "
         f"{figures['bare_python_s']:.2f} s)")
@@ -168,10 +168,15 @@ def run_bench(quick: bool = False, log=print) -> dict:
 
     figures.update(_cluster_figures(cost, default_workers(), log))
     figures.update(_bag_figures(log))
-    figures.update(_graph_figures(log, cycles=1 if quick else 4))
-    figures.update(_evaluation_figures(log, evaluations=1 if quick else 6))
-    figures.update(_live_figures(log, pairs=1 if quick else 5, cycles=1 if quick else 2))
-    figures.update(_realtime_figures(log, seconds=2.0 if quick else 10.0))
+    # --quick: one 1 Hz cycle (550 steps) a graph run, 1 s realtime runs
+    short = SquareWave(1.0, 1)
+    figures.update(_graph_figures(log, short if quick else SquareWave(0.25, 4),
+                                  round_trips=1000 if quick else 5000))
+    figures.update(_evaluation_figures(log, short if quick else SquareWave(0.25, 1),
+                                       evaluations=1 if quick else 6))
+    figures.update(_live_figures(log, short if quick else SquareWave(0.25, 2),
+                                 pairs=1 if quick else 5))
+    figures.update(_realtime_figures(log, seconds=1.0 if quick else 10.0))
     if not quick:
 
         study = run_study()
@@ -230,13 +235,13 @@ def _bag_figures(log) -> dict:
             "mcap_read_rosbags_msgs_per_s": count / rosbags_s}
 
 
-def _graph_figures(log, cycles: int = 4) -> dict:
+def _graph_figures(log, reference: SquareWave, round_trips: int = 5000) -> dict:
     """Lockstep steps/s through the graph - node processes with either executor, and the
     composed rig - next to the bare rclpy round trip measured in the same run (a lockstep
-    step is eight messages, so the round trip bounds it). ``cycles`` of 0.25 Hz: 2,200 steps
-    each (``--quick``: one)."""
+    step is eight messages, so the round trip bounds it), each a run of ``reference`` (4
+    cycles of 0.25 Hz, 8,800 steps; ``--quick``: one of 1 Hz, 550)."""
     figures = {}
-    config = RunConfig(SquareWave(0.25, cycles), Gains(1.1477, 0.4265, 1.346))
+    config = RunConfig(reference, Gains(1.1477, 0.4265, 1.346))
     patient = 60.0  # peer timeout: a loaded machine must slow the figure, not fail it
     for key, make in (("single", lambda: Rig(config, executor="single", timeout=patient)),
                       ("events", lambda: Rig(config, executor="events", timeout=patient)),
@@ -251,8 +256,8 @@ def _graph_figures(log, cycles: int = 4) -> dict:
         log(f"graph ({key}): {result.steps / result.wall_time_s:.0f} steps/s, CPU per step "
             + ", ".join(f"{name} {us:.0f} us" for name, us in
                         figures[f"graph_cpu_us_per_step_{key}"].items()))
-    figures["pingpong_round_trips_per_s"] = pingpong()
-    figures["pingpong_round_trips_per_s_composed"] = pingpong(composed=True)
+    figures["pingpong_round_trips_per_s"] = pingpong(round_trips)
+    figures["pingpong_round_trips_per_s_composed"] = pingpong(round_trips, composed=True)
     figures["graph_events_to_pingpong"] = (figures["graph_steps_per_s_events"]
                                            / figures["pingpong_round_trips_per_s"])
     log(f"ping-pong: {figures['pingpong_round_trips_per_s']:.0f} round trips/s across "
@@ -261,19 +266,20 @@ def _graph_figures(log, cycles: int = 4) -> dict:
     return figures
 
 
-def _evaluation_figures(log, evaluations: int = 6) -> dict:
+def _evaluation_figures(log, reference: SquareWave, evaluations: int = 6) -> dict:
     """What an optimiser's evaluation through the graph costs beyond its run (issue 26): the
     wall time of one evaluation (parameters set, nodes reset, bag opened, the run, bag closed
     and scored) against the run's own (the plant's start to the run's end: the stepping, the
     last samples reaching the recorder and, for a foreign controller, the watch for late
     duplicate answers), median of ``evaluations`` after a first (discovery). For the
     registered PID (``GraphCost``) and, in a source checkout, a foreign PID that imports
-    nothing of this package (``tests/external_pid.py``, ``ExternalCost``), tuning ``kp``."""
+    nothing of this package (``tests/external_pid.py``, ``ExternalCost``), tuning ``kp``; runs
+    of ``reference`` (a 0.25 Hz cycle, 2,200 steps; ``--quick``: a 1 Hz one)."""
     from sma_nodes.app.optimise import GraphCost
     from sma_nodes.core.space import Dimension, SearchSpace
     from sma_nodes.ros.external import ExternalCost, ExternalRig
 
-    config = RunConfig(SquareWave(0.25, 1), Gains(1.1477, 0.4265, 1.346))  # 2,200 steps
+    config = RunConfig(reference, Gains(1.1477, 0.4265, 1.346))
     figures = {}
 
     def measure(key: str, rig, evaluate) -> None:
@@ -333,13 +339,13 @@ def _median(values: list[float]) -> float:
     return sorted(values)[len(values) // 2]
 
 
-def _live_figures(log, pairs: int = 5, cycles: int = 2) -> dict:
+def _live_figures(log, reference: SquareWave, pairs: int = 5) -> dict:
     """The lockstep slowdown of the live view (``Rig(live=...)``, no viewer connected): wall
-    time of the run of ``sma-rig rig --frequency 0.25 --cycles 2`` (4,400 steps; ``--quick``:
-    1 cycle) without and with it, in alternating pairs on fresh rigs; the ratio of the medians,
-    and the CPU time a step of the runner's process (client, recorder and the view), median of
-    each side."""
-    config = RunConfig(SquareWave(0.25, cycles), Gains(1.1477, 0.4265, 1.346))
+    time of a run of ``reference`` (``sma-rig rig --frequency 0.25 --cycles 2``, 4,400 steps;
+    ``--quick``: one 1 Hz cycle) without and with it, in alternating pairs on fresh rigs; the
+    ratio of the medians, and the CPU time a step of the runner's process (client, recorder and
+    the view), median of each side."""
+    config = RunConfig(reference, Gains(1.1477, 0.4265, 1.346))
     walls: dict[str, list[float]] = {"without": [], "with": []}
     cpu: dict[str, list[float]] = {"without": [], "with": []}
     for _ in range(pairs):
