@@ -181,13 +181,13 @@ def test_every_controller_and_a_custom_model_through_the_graph(domain, toy_path,
 
     wire = Wire(convection=82.0, r_austenite=4.2, latent_heat=0.05)
     surface = FodSurface(x2=0.052, x3=-45.0, x4=0.11, x5=-25.0, y_sat=12.0)
-    configs = [RunConfig(SquareWave(0.25, 1), SlidingModeParams(), Scheme("v-rkfd"), wire,
+    configs = [RunConfig(SquareWave(1.0, 1), SlidingModeParams(), Scheme("v-rkfd"), wire,
                          surface),
-               RunConfig(SquareWave(0.25, 1), InversePidParams(), Scheme(), wire, surface),
-               RunConfig(SquareWave(0.5, 1), toy_config().controller, Scheme(), wire, surface),
-               RunConfig(SquareWave(0.5, 1), Pid2DofParams(tf=0.05, b_weight=0.7, c_weight=0.0,
+               RunConfig(SquareWave(1.0, 1), InversePidParams(), Scheme(), wire, surface),
+               RunConfig(SquareWave(1.0, 1), toy_config().controller, Scheme(), wire, surface),
+               RunConfig(SquareWave(1.0, 1), Pid2DofParams(tf=0.05, b_weight=0.7, c_weight=0.0,
                                                            tt=1.0), Scheme(), wire, surface)]
-    assert simulate(configs[0]).costs != simulate(RunConfig(SquareWave(0.25, 1),
+    assert simulate(configs[0]).costs != simulate(RunConfig(SquareWave(1.0, 1),
                                                             SlidingModeParams())).costs
     for config in configs:
         with Rig(config) as rig:

@@ -141,7 +141,7 @@ def recorded_steps(bag: Path) -> int:
 @pytest.mark.timeout(600)
 def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
     """SIGTERM or SIGINT to the runner at seeded moments of a 16-cycle run (the bag grown to a
-    random size): the bag is finished, and ``evaluate`` scores its whole cycles, saying so,
+    random size, in cycles 2-4): the bag is finished, and ``evaluate`` scores its whole cycles, saying so,
     equal to the in-process run of that many cycles (to 1e-12); the last sample whose pair is
     missing is dropped, never an error."""
     rng = random.Random(f"{SEED}-stopped")
@@ -150,13 +150,13 @@ def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
         work = tmp_path / f"run{k}"
         work.mkdir()
         bag = work / "run"
-        # 16 cycles, stopped in cycles 2-5: the bag's complete chunks lag the run, and under
+        # 16 cycles, stopped in cycles 2-4: the bag's complete chunks lag the run, and under
         # load an 8-cycle run had finished its steps when the signal came (all 8 scored)
         command = Command(work, "rig", "--frequency", "0.25", "--cycles", "16", "--timeout",
                           "30", "--bag", str(bag))
         try:
-            # in cycles 2-5, counted in the bag itself (its size per cycle depends on chunking)
-            steps = rng.uniform(1.2, 4.5) * steps_per_cycle
+            # in cycles 2-4, counted in the bag itself (its size per cycle depends on chunking)
+            steps = rng.uniform(1.2, 3.5) * steps_per_cycle
             wait_for(lambda c=command, b=bag, n=steps: c.process.poll() is not None
                      or recorded_steps(b) > n, timeout=240, what="the bag to grow", poll=0.1)
             assert command.process.poll() is None, command.stderr()

@@ -17,6 +17,7 @@ from sma_nodes.core import Gains, RunConfig, SquareWave
 from sma_nodes.errors import SmaError
 
 CONFIG = RunConfig(SquareWave(0.5, 1), Gains(0.0, 0.0, 0.0))
+GRAPH = RunConfig(SquareWave(1.0, 1), Gains(0.0, 0.0, 0.0))  # through the graph: 1,000 steps
 THESIS = (1.1477, 0.4265, 1.346)
 LONG_LEASE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -31,8 +32,8 @@ LONG_LEASE = """<?xml version="1.0" encoding="UTF-8" ?>
 
 def test_graph_and_inproc_backends_give_the_same_optimum(domain, tmp_path):
     common = {"cost": "j1", "starts": 2, "seed": 3, "given": [THESIS], "max_evaluations": 8}
-    local = run_optimisation(CONFIG, OptimiseSettings(**common, workers=1))
-    graph = run_optimisation(CONFIG, OptimiseSettings(**common, backend="graph",
+    local = run_optimisation(GRAPH, OptimiseSettings(**common, workers=1))
+    graph = run_optimisation(GRAPH, OptimiseSettings(**common, backend="graph",
                                                       bag_dir=str(tmp_path)))
     assert (list(graph.x), graph.cost, graph.evaluations) == (list(local.x), local.cost,
                                                               local.evaluations)
@@ -132,7 +133,7 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, listene
     from sma_nodes.nodes.base import STATUS_QOS
 
     context, executor = ros
-    run = {"frequency": 0.5, "cycles": 1}
+    run = {"frequency": 1.0, "cycles": 1}
     namespace = "/lab_rig"
     topics = [f"{namespace}/optimiser/progress", f"{namespace}/optimiser/result"]
     process, heard = listener(*topics)
@@ -162,7 +163,7 @@ def test_optimiser_node_drives_a_rig_started_separately(ros, start_node, listene
     assert "not acknowledged" not in optimiser.text()
     # acknowledged on receipt, printed when the listener next spins
     assert wait_for(lambda: heard_on(heard, topics[1]), 30, "the listener's result") == results
-    local = run_optimisation(CONFIG, OptimiseSettings(cost="j1", starts=1, given=[THESIS],
+    local = run_optimisation(GRAPH, OptimiseSettings(cost="j1", starts=1, given=[THESIS],
                                                       max_evaluations=6, workers=1))
     assert results[0]["controller"] == "pid"
     assert [results[0]["kp"], results[0]["ki"], results[0]["kd"]] == list(local.x)
