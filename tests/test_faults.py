@@ -141,9 +141,9 @@ def recorded_steps(bag: Path) -> int:
 @pytest.mark.timeout(600)
 def test_a_run_stopped_by_a_signal_scores_its_whole_cycles(domain, tmp_path):
     """SIGTERM or SIGINT to the runner at seeded moments of a 16-cycle run (the bag grown to a
-    random size, in cycles 2-4): the bag is finished, and ``evaluate`` scores its whole cycles, saying so,
-    equal to the in-process run of that many cycles (to 1e-12); the last sample whose pair is
-    missing is dropped, never an error."""
+    random size, in cycles 2-4): the bag is finished, and ``evaluate`` scores its whole cycles,
+    saying so, equal to the in-process run of that many cycles (to 1e-12); the last sample
+    whose pair is missing is dropped, never an error."""
     rng = random.Random(f"{SEED}-stopped")
     steps_per_cycle = 2200  # 4 s at the thesis's 1.8 ms step
     for k, sig in enumerate((signal.SIGTERM, signal.SIGINT, signal.SIGTERM)):
