@@ -94,11 +94,12 @@ print(json.dumps(stats))
 
 
 @pytest.mark.skipif(not kernel.HAVE_NUMBA, reason="numba is not installed")
-def test_after_warm_up_nodes_and_runs_compile_nothing(tmp_path):
-    """setup.sh's warm-up leaves nothing for a node or a command to compile at its start."""
-    python("from sma_nodes.core.simulate import warm_up; warm_up()",
-           NUMBA_CACHE_DIR=str(tmp_path))
-    stats = json.loads(python(NODE_WORK, NUMBA_CACHE_DIR=str(tmp_path)).stdout)
+def test_after_warm_up_nodes_and_runs_compile_nothing():
+    """setup.sh's warm-up leaves nothing for a node or a command to compile at its start: numba's
+    own cache, the one setup.sh filled (the warm-up again first, as setup.sh runs it: it
+    compiles only what an edit since then made stale, and loads the rest)."""
+    python("from sma_nodes.core.simulate import warm_up; warm_up()")
+    stats = json.loads(python(NODE_WORK).stdout)
     assert {name for name, (_hits, misses) in stats.items() if misses} == set()
     assert {name for name, (hits, _misses) in stats.items() if hits} >= {
         "plant_step", "pid_step", "sliding_mode_step", "inverse_pid_step", "preisach_update",

@@ -20,6 +20,16 @@
           <transport_id>udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <!-- the discovery of the package's own profile (src/sma_nodes/sma_nodes/nodes/fastdds.xml) -->
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>10</count>
+              <period><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
   </profiles>

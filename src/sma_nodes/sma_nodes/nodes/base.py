@@ -29,6 +29,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -676,12 +677,32 @@ class JobStopped(SmaError):
     """SIGINT/SIGTERM ended a node's job early (exit status 130)."""
 
 
+DISCOVERY_PROFILE = Path(__file__).with_name("fastdds.xml")
+USER_PROFILES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def discovery_profile() -> None:
+    """Have this process's Fast DDS participants (and the processes it starts) load the
+    package's discovery profile (``fastdds.xml``: more initial announcements, then one a second
+    instead of every 3 s), unless the user set a profile of their own or chose another RMW.
+
+    Why: under CPU load a running process often missed a new node's initial announcements and
+    saw the node only at its next periodic one, 3 s later (7 of 16 starts beside two busy
+    loops; 0 of 32 with the profile): every rig start waited for its slowest node. Call it
+    before the process's first participant exists (``rclpy.init`` and the first node)."""
+    if os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+        return
+    if not any(os.environ.get(name) for name in USER_PROFILES):
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(DISCOVERY_PROFILE)
+
+
 def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
           body: Callable[[RigNode, rclpy.task.Future], int | None]) -> int:
     """init, build the node, run ``body(node, stop)``, destroy the node, shut down. Errors of
     this package end with one line and status 2."""
     if node_class.interpreted_kernel and not os.environ.get("SMA_NODES_NODE_NUMBA"):
         kernel.interpret()
+    discovery_profile()
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
     stop = install_signal_handlers()

@@ -55,6 +55,7 @@ from sma_nodes.files import check_new_folder, remove_if_empty
 from sma_nodes.nodes.base import (
     EXECUTORS,
     STATUS_QOS,
+    discovery_profile,
     make_executor,
     reads_of,
     rig_subscriptions,
@@ -137,6 +138,7 @@ class Rig:
         # the nodes stop when this process ends, however it ends (kill -9 included)
         self.lifeline = lifetime.Lifeline() if spawn else None
         self.context = rclpy.Context()
+        discovery_profile()  # this process's and its nodes' (they inherit the environment)
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.
                    SignalHandlerOptions.NO)
         self.client = None
