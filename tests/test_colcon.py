@@ -51,6 +51,8 @@ def test_installed_layout_for_ros2_run(install):
     assert marker.is_file()
     assert (prefix / "share" / "sma_nodes" / "package.xml").is_file()
     assert (prefix / "share" / "sma_nodes" / "foxglove" / "sma_rig.json").is_file()
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    assert (site / "sma_nodes" / "nodes" / "fastdds.xml").is_file()  # discovery_profile's
     assert (install / "setup.bash").is_file()
 
 
