@@ -34,9 +34,9 @@ that no search saw (``--first-held-out``, ``--first-held-out`` + 1, ...). Rows:
 5. the same tuned robustly over the same N noise seeds as row 3, Nelder-Mead from row 4's
    ideal-bench optimum.
 
-The noisy searches are local (Nelder-Mead from the ideal optimum, within a budget): a global
-search of a noisy run (the bench's Python loop, ~0.15 s a run, x N seeds when robust) would take
-an hour.
+The noisy searches are local (Nelder-Mead from the ideal optimum, within a budget): a noisy run
+is the bench's Python loop (0.04-0.05 s), so an ``auto`` search of 1,000-2,500 runs x N seeds
+would take 7-17 min a robust row.
 
 Rows 4-5 call the objective ``sma-rig optimise`` builds (``BandObjective``, the members of
 ``Population.sample``) through the API, with the search narrowed to (kp, ki, kd, tf): the CLI

@@ -41,18 +41,55 @@ def clean(monkeypatch):
 
 
 def test_the_profile_is_set_unless_the_user_has_one_or_another_rmw(clean):
-    discovery_profile()
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(DISCOVERY_PROFILE)
+    for rmw in (None, "", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp"):
+        if rmw is not None:
+            clean.setenv("RMW_IMPLEMENTATION", rmw)
+        with discovery_profile():
+            assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(DISCOVERY_PROFILE), rmw
+        assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ  # restored after the block
+    clean.delenv("RMW_IMPLEMENTATION")
     for name in USER_PROFILES:  # the user's own profile is left alone, whichever variable
-        clean.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
         clean.setenv(name, "/theirs.xml")
-        discovery_profile()
+        with discovery_profile():
+            assert os.environ[name] == "/theirs.xml"
+            assert os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") in (None, "/theirs.xml")
         assert os.environ[name] == "/theirs.xml"
-        assert os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") in (None, "/theirs.xml")
         clean.delenv(name)
+    clean.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "")  # set but empty: not a profile
+    with discovery_profile():
+        assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(DISCOVERY_PROFILE)
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == ""
     clean.setenv("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")
-    discovery_profile()
-    assert not any(os.environ.get(name) for name in USER_PROFILES)
+    with discovery_profile():
+        assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == ""
+
+
+def test_a_node_process_holds_the_profile_while_it_inits_and_makes_its_node(clean):
+    """``_main`` (every node's, ``ros2 run`` included) has the profile set when rclpy is
+    initialised and when the node (the process's participant) is made."""
+    from rclpy.task import Future
+
+    from sma_nodes.errors import SmaError
+    from sma_nodes.nodes import base
+
+    seen = []
+
+    def record(*_args, **_kwargs):
+        seen.append(os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"))
+
+    class Refused:
+        interpreted_kernel = False
+        __name__ = "RefusedNode"
+
+        def __init__(self):
+            record()
+            raise SmaError("refused on purpose")
+
+    clean.setattr(base.rclpy, "init", record)
+    clean.setattr(base, "install_signal_handlers", Future)
+    assert base._main(Refused, [], lambda node, stop: 0) == 2
+    assert seen == [str(DISCOVERY_PROFILE)] * 2
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ
 
 
 def test_the_profile_changes_discovery_only():
@@ -91,3 +128,5 @@ def test_a_rigs_node_processes_run_with_the_profile(clean, domain):
             environ = Path(f"/proc/{process.pid}/environ").read_bytes().split(b"\0")
             assert f"FASTRTPS_DEFAULT_PROFILES_FILE={DISCOVERY_PROFILE}".encode() in environ, name
     assert result.costs.j1 == pytest.approx(simulate(config).costs.j1, rel=1e-12)
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ  # not for what this process
+    # starts after the rig's participant is made

@@ -258,7 +258,7 @@ def test_optimise_tunes_the_foreign_pid_to_the_in_process_optimum(foreign, names
 
 
 @pytest.mark.parametrize(("fault", "message"), [
-    ("silent", "/pid did not answer sample 5 (t = 0.100 s) within 6 s"),
+    ("silent", "/pid did not answer sample 5 (t = 0.100 s) within 8 s"),
     ("twice", "/pid sent 202 answers to 201 samples: a sample was answered twice"),
     ("nonfinite", "/pid answered sample 5 (t = 0.100 s) with nan"),
 ])
@@ -268,8 +268,9 @@ def test_a_contract_violation_names_the_sample_and_leaves_nothing_running(
     # differs from the one before it and the duplicate is named by its bit-equal repeat
     process = foreign(fault=fault, fault_sample=5, **gains_parameters(Gains(0.05, 0.05, 0.0)))
     bag = tmp_path / "run"
-    # the silent case waits out its timeout: 6 s (the others answer within it, or never wait)
-    timeout = "6" if fault == "silent" else "15"
+    # the silent case waits out its timeout, 8 s (the others answer within it, or never wait);
+    # it also bounds finding the controller, which a loaded machine may see 3 s late
+    timeout = "8" if fault == "silent" else "15"
     result = sma_rig("rig", "--controller", "external", "--namespace", namespace, *FAST,
                      "--bag", str(bag), "--json", "--timeout", timeout, ok=False)
     one_line_error(result, message)

@@ -69,9 +69,23 @@ def test_no_ros_import_anywhere_in_the_core():
             assert f"import {name}" not in text and f"from {name}" not in text, path
 
 
-NODE_WORK = """
+# every compiled function of the kernel and each controller's step: (cache hits, cache misses,
+# the signatures it has) in this process
+DISPATCHERS = """
+def DISPATCHERS():
+    from numba.core.registry import CPUDispatcher
+    from sma_nodes.core import controllers, kernel
+    functions = dict(vars(kernel))
+    for n in controllers.names():
+        step = controllers.get(n).step
+        functions[step.__name__] = kernel.compiled(step)
+    return {name: (sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()),
+                   sorted(str(s) for s in f.signatures))
+            for name, f in functions.items() if isinstance(f, CPUDispatcher)}
+"""
+
+NODE_WORK = DISPATCHERS + """
 import json, sys
-from numba.core.registry import CPUDispatcher
 from sma_nodes.core import Controller, Gains, Pid, Plant, RunConfig, Scheme, Step, kernel, simulate
 from sma_nodes.core import controllers
 plant = Plant()
@@ -83,13 +97,7 @@ simulate(RunConfig(Step(0.5), Gains(4.5, 0.09, 0.001), Scheme("v-rkfd")))
 for name in controllers.names():
     Controller(controllers.default_params(name)).step(3.0, plant.contraction, 5_000_000)
     simulate(RunConfig(Step(0.5), controllers.default_params(name)))
-functions = dict(vars(kernel))  # the kernel's own, and each controller's step, compiled
-for n in controllers.names():
-    step = controllers.get(n).step
-    functions[step.__name__] = kernel.compiled(step)
-stats = {name: (sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values()))
-         for name, f in functions.items() if isinstance(f, CPUDispatcher)}
-print(json.dumps(stats))
+print(json.dumps(DISPATCHERS()))
 """
 
 
@@ -98,12 +106,17 @@ def test_after_warm_up_nodes_and_runs_compile_nothing():
     """setup.sh's warm-up leaves nothing for a node or a command to compile at its start: numba's
     own cache, the one setup.sh filled (the warm-up again first, as setup.sh runs it: it
     compiles only what an edit since then made stale, and loads the rest)."""
-    python("from sma_nodes.core.simulate import warm_up; warm_up()")
+    warm = json.loads(python(DISPATCHERS + "import json\nfrom sma_nodes.core.simulate import "
+                             "warm_up\nwarm_up()\nprint(json.dumps(DISPATCHERS()))").stdout)
     stats = json.loads(python(NODE_WORK).stdout)
-    assert {name for name, (_hits, misses) in stats.items() if misses} == set()
-    assert {name for name, (hits, _misses) in stats.items() if hits} >= {
+    assert {name for name, (_hits, misses, _s) in stats.items() if misses} == set()
+    assert {name for name, (hits, _misses, _s) in stats.items() if hits} >= {
         "plant_step", "pid_step", "sliding_mode_step", "inverse_pid_step", "preisach_update",
         "preisach_reset", "run_steps"}
+    # the warm-up itself made (compiled or loaded) every signature the node work used, so the
+    # hits above are its, whatever else has filled the cache
+    assert {name: sorted(set(sigs) - set(warm.get(name, (0, 0, []))[2]))
+            for name, (_h, _m, sigs) in stats.items()} == {name: [] for name in stats}
 
 
 def numba_loaded(pid: int) -> bool:

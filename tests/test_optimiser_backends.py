@@ -17,7 +17,7 @@ from sma_nodes.core import Gains, RunConfig, SquareWave
 from sma_nodes.errors import SmaError
 
 CONFIG = RunConfig(SquareWave(0.5, 1), Gains(0.0, 0.0, 0.0))
-GRAPH = RunConfig(SquareWave(1.0, 1), Gains(0.0, 0.0, 0.0))  # through the graph: 1,000 steps
+GRAPH = RunConfig(SquareWave(1.0, 1), Gains(0.0, 0.0, 0.0))  # through the graph: 550 steps
 THESIS = (1.1477, 0.4265, 1.346)
 LONG_LEASE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

@@ -22,6 +22,7 @@ cleanly on SIGINT and SIGTERM with either executor."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -681,19 +682,33 @@ DISCOVERY_PROFILE = Path(__file__).with_name("fastdds.xml")
 USER_PROFILES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
-def discovery_profile() -> None:
-    """Have this process's Fast DDS participants (and the processes it starts) load the
-    package's discovery profile (``fastdds.xml``: more initial announcements, then one a second
-    instead of every 3 s), unless the user set a profile of their own or chose another RMW.
+@contextlib.contextmanager
+def discovery_profile():
+    """While the block runs, have the Fast DDS participants this process creates load the
+    package's discovery profile (``fastdds.xml``: more initial announcements, then one a
+    second instead of every 3 s), unless the user set a profile of their own or chose another
+    RMW. Fast DDS reads FASTRTPS_DEFAULT_PROFILES_FILE once, at the process's first
+    participant (rmw_fastrtps makes it with the first node of a context), so the block must
+    hold that moment; the variable is restored after it, for the processes the caller starts
+    later (a node of the rig sets it in its own ``_main``).
 
     Why: under CPU load a running process often missed a new node's initial announcements and
     saw the node only at its next periodic one, 3 s later (7 of 16 starts beside two busy
-    loops; 0 of 32 with the profile): every rig start waited for its slowest node. Call it
-    before the process's first participant exists (``rclpy.init`` and the first node)."""
-    if os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+    loops; 0 of 32 with the profile): every rig start waited for its slowest node."""
+    rmw = os.environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp"
+    if not rmw.startswith("rmw_fastrtps") or any(os.environ.get(n) for n in USER_PROFILES):
+        yield
         return
-    if not any(os.environ.get(name) for name in USER_PROFILES):
-        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(DISCOVERY_PROFILE)
+    name = USER_PROFILES[0]  # the one Fast DDS 2.14 (Jazzy) reads
+    before = os.environ.get(name)
+    os.environ[name] = str(DISCOVERY_PROFILE)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(name, None)
+        else:  # an empty value the user had
+            os.environ[name] = before
 
 
 def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
@@ -702,28 +717,28 @@ def _main(node_class: Callable[..., RigNode], args: Sequence[str] | None,
     this package end with one line and status 2."""
     if node_class.interpreted_kernel and not os.environ.get("SMA_NODES_NODE_NUMBA"):
         kernel.interpret()
-    discovery_profile()
-    rclpy.init(args=args if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
-    stop = install_signal_handlers()
-    node = None
-    label = node_class.__name__.removesuffix("Node").lower()
-    try:
-        node = node_class()
-        node.stopping = stop
-        return body(node, stop) or 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    except JobStopped as error:
-        print(f"{label}: {error}", file=sys.stderr)
-        return 128 + (stop.result() if stop.done() else signal.SIGINT)
-    except SmaError as error:
-        print(f"{label}: error: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with discovery_profile():  # held while the node (this process's participant) is made
+        rclpy.init(args=args if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        stop = install_signal_handlers()
+        node = None
+        label = node_class.__name__.removesuffix("Node").lower()
+        try:
+            node = node_class()
+            node.stopping = stop
+            return body(node, stop) or 0
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return 0
+        except JobStopped as error:
+            print(f"{label}: {error}", file=sys.stderr)
+            return 128 + (stop.result() if stop.done() else signal.SIGINT)
+        except SmaError as error:
+            print(f"{label}: error: {error}", file=sys.stderr)
+            return 2
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
 
 
 def run(node_class: Callable[..., RigNode], args: Sequence[str] | None = None) -> int:

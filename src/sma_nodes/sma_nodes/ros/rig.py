@@ -138,26 +138,28 @@ class Rig:
         # the nodes stop when this process ends, however it ends (kill -9 included)
         self.lifeline = lifetime.Lifeline() if spawn else None
         self.context = rclpy.Context()
-        discovery_profile()  # this process's and its nodes' (they inherit the environment)
-        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.
-                   SignalHandlerOptions.NO)
         self.client = None
-        try:
-            parameters = node_parameters(config, mode)
-            parameters["plant"]["timeout"] = self.timeout
-            if controller is not None:
-                parameters["controller"] = controller[1]
-            if mode == "realtime":
-                parameters["plant"].update(timing=timing, priority=priority)
-            if live is not None:  # first: a port that is taken fails before any node starts
-                self.live = LiveView(**live)
-            if spawn:
-                self.start_nodes(parameters, executor,
-                                 controller[0] if controller is not None else None)
-            self.client = self.make_client()
-        except BaseException as error:
-            self.__exit__(type(error), error, None)
-            raise
+        # held while this process's participant is made (rmw_fastrtps makes it with a
+        # context's first node: the client's, or a composed rig's); the nodes set it themselves
+        with discovery_profile():
+            rclpy.init(context=self.context, signal_handler_options=rclpy.signals.
+                       SignalHandlerOptions.NO)
+            try:
+                parameters = node_parameters(config, mode)
+                parameters["plant"]["timeout"] = self.timeout
+                if controller is not None:
+                    parameters["controller"] = controller[1]
+                if mode == "realtime":
+                    parameters["plant"].update(timing=timing, priority=priority)
+                if live is not None:  # first: a port that is taken fails before any node starts
+                    self.live = LiveView(**live)
+                if spawn:
+                    self.start_nodes(parameters, executor,
+                                     controller[0] if controller is not None else None)
+                self.client = self.make_client()
+            except BaseException as error:
+                self.__exit__(type(error), error, None)
+                raise
 
     def start_nodes(self, parameters: dict[str, dict], executor: str,
                     controller_module: str | None = None) -> None:
