@@ -27,15 +27,21 @@ from pathlib import Path
 import numpy as np
 
 from sma_nodes.core import controllers
-from sma_nodes.core.optimise import METHODS, initial_points, optimise, polish
+from sma_nodes.core.optimise import (
+    AGREEMENT_FLOOR_E_N,
+    METHODS,
+    initial_points,
+    optimise,
+    polish,
+)
 from sma_nodes.core.reference import SquareWave, Step
-from sma_nodes.core.simulate import RunConfig, RunCost
+from sma_nodes.core.simulate import RunConfig, RunCost, agreement_floor
 from sma_nodes.engine.parallel import RunPool
 
 HERE = Path(__file__).resolve().parent
 BEST_KNOWN = HERE / "optimiser_best_known.json"
 TOLERANCE = 0.01   # within 1 % of the best known ...
-ABSOLUTE = 1e-6    # ... or within 1e-6 (e_n) where the best known is ~0
+ABSOLUTE = AGREEMENT_FLOOR_E_N  # ... or within 1e-6 (e_n) where the best known is ~0
 SEEDS = (1, 2, 3, 4, 5)
 
 
@@ -98,7 +104,8 @@ class Search:
         space = case.config().space()
         began = time.perf_counter()
         result = optimise(raw, space, initial_points(space, method, 8, seed), method=method,
-                          max_evaluations=self.budget, seed=seed)
+                          max_evaluations=self.budget, seed=seed,
+                          floor=agreement_floor(case.config(), case.cost))
         return {"case": index, "method": method, "seed": seed, "e_n": result.cost * scale,
                 "cost": result.cost, "x": result.x.tolist(), "runs": result.evaluations,
                 "agreement": result.agreement, "warning": result.warning,

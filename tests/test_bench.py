@@ -30,4 +30,11 @@ def test_bench_quick_reports_the_figures(domain):  # minutes on a loaded machine
     assert sorted(figures["scalar_by_controller"]) == sorted(names())  # every controller
     for name, kernel in figures["scalar_by_controller"].items():
         assert kernel["steps_per_s"] > kernel["plain_python_steps_per_s"] > 0, name
+    for key in ("auto", "nelder_mead"):  # the main job's optimisation with each (issue 26)
+        assert figures[f"main_optimise_wall_s_{key}"] > 0, key
+        # both find the 0.25 Hz x 5 J1 optimum (docs/optimisation.md: e_n 0.474416-0.474423)
+        assert figures[f"main_optimise_runs_{key}"] > 100, key
+    assert figures["main_optimise_cost_auto"] <= figures["main_optimise_cost_nelder_mead"] * 1.01
+    assert figures["main_optimise_auto_to_nelder_mead"] == pytest.approx(
+        figures["main_optimise_wall_s_auto"] / figures["main_optimise_wall_s_nelder_mead"])
     assert "study_wall_s" not in figures and "peak_rss_mb_1h" not in figures

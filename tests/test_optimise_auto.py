@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from commands import sma_rig
 
-from sma_nodes.core import Gains, RunConfig, SquareWave, controllers
+from sma_nodes.core import Gains, RunConfig, SquareWave, Step, controllers
 from sma_nodes.core.optimise import (
     AUTO_AGREE,
     BUDGETS,
@@ -20,8 +20,9 @@ from sma_nodes.core.optimise import (
     optimise,
     simplex_search,
 )
-from sma_nodes.core.simulate import RunCost
+from sma_nodes.core.simulate import RunCost, agreement_floor, cost_unit
 from sma_nodes.engine.parallel import RunPool
+from sma_nodes.errors import SmaError
 
 HARD = RunConfig(SquareWave(0.25, 2), Gains(0.0, 0.0, 0.0))  # the issue's case
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -82,6 +83,10 @@ def test_agreement_counts_searches_within_one_percent():
     assert agreement_count([1.0, 1.009, 1.02, math.inf]) == 2
     assert agreement_count([0.0, 0.0, 1e-12]) == 2
     assert agreement_count([]) == 0
+    # an absolute floor: optima near 0 agree whatever 1 % of them is (J3 at 0.08 Hz: 1e-21)
+    assert agreement_count([1e-21, 4e-12, 9e-10, 2e-9], floor=1e-9) == 3
+    assert agreement_count([1e-21, 4e-12, 9e-10, 2e-9]) == 1
+    assert agreement_count([100.0, 101.0, 103.0], floor=1e-9) == 2  # above it: 1 % as before
     nm = optimise(RunCost(HARD, "j1"), HARD.space(),
                   initial_points(HARD.space(), "nelder-mead", 3, 1), max_evaluations=60)
     assert nm.agreement.endswith("/3")  # Nelder-Mead's starts are its independent searches
@@ -152,15 +157,51 @@ def _suite():
     return optimiser_suite
 
 
-# a sample of the suite's hardest configurations (where auto needed the most runs, or the
-# old default missed most), seed 1
-HARDEST = ["pid j2 0.25 Hz x3", "pid j1 0.5 Hz x3", "sliding-mode j1 0.25 Hz x2"]
+# a sample of the suite's hardest configurations and seeds: where auto needed the most runs or
+# the old default missed most (seed 1), and where Nelder-Mead searches alone agreed on a basin
+# above the best known (PID J2 0.125 Hz x 5 seed 4, +1.4 %; inverse-PID J3 0.5 Hz x 2 seed 2,
+# +1.2 %) or stopped 1.5e-6 above an optimum of ~0 (PID J3 0.08 Hz x 4 seed 5)
+HARDEST = [("pid j2 0.25 Hz x3", 1), ("pid j1 0.5 Hz x3", 1), ("sliding-mode j1 0.25 Hz x2", 1),
+           ("pid j2 0.125 Hz x5", 4), ("inverse-pid j3 0.5 Hz x2", 2), ("pid j3 0.08 Hz x4", 5)]
 
 
-@pytest.mark.parametrize("name", HARDEST)
-def test_auto_meets_the_best_known_optimum_of_hard_suite_configurations(name):
+@pytest.mark.parametrize("name, seed", HARDEST)
+def test_auto_meets_the_best_known_optimum_of_hard_suite_configurations(name, seed):
     suite = _suite()
     best = suite.load_best()[name]
     index = next(k for k, c in enumerate(suite.CASES) if c.name == name)
-    found = suite.Search()((index, "auto", 1))
+    found = suite.Search()((index, "auto", seed))
     assert suite.passes(found["e_n"], best["e_n"]), (found["e_n"], best["e_n"])
+
+
+@pytest.mark.parametrize("cost", ["j1", "j2", "j3"])
+@pytest.mark.parametrize("reference", [SquareWave(0.25, 2), SquareWave(0.08, 4), Step(10.0)],
+                         ids=str)
+def test_the_cost_unit_is_the_raw_cost_whose_normalized_error_is_one(cost, reference):
+    """``cost_unit``, the scale of the agreement floor, against the normalized costs of real
+    runs (eq. 6.2-6.8 divide by the cost of a contraction that stays 0)."""
+    config = RunConfig(reference, Gains(1.3, 0.4, 0.2))
+    if reference.targets() is None and cost != "j1":
+        with pytest.raises(SmaError):
+            cost_unit(config, cost)
+        return
+    raw, normal = RunCost(config, cost)(Gains(1.3, 0.4, 0.2)), RunCost(
+        config, cost, normalized=True)(Gains(1.3, 0.4, 0.2))
+    assert cost_unit(config, cost) == pytest.approx(raw / normal, rel=1e-12)
+    assert agreement_floor(config, cost) == pytest.approx(1e-6 * raw / normal, rel=1e-12)
+    assert cost_unit(config, "iae") is None and agreement_floor(config, "iae") == 0.0
+
+
+def test_auto_stops_at_agreement_on_an_optimum_near_zero():
+    """J3 at 0.08 Hz x 4: the optimum is ~0 (e_n 1e-21 and 1e-9 are the same optimum), so the
+    searches agree within the floor and auto stops after a few, where without it 1 % of
+    1e-21 keeps them disagreeing until the budget runs out (and auto says so)."""
+    config = RunConfig(SquareWave(0.08, 4), Gains())
+    cost = RunCost(config, "j3")
+    floored = optimise(cost, config.space(), [], method="auto", seed=1,
+                       floor=agreement_floor(config, "j3"))
+    agreed, searches = map(int, floored.agreement.split("/"))
+    assert floored.warning is None and agreed >= AUTO_AGREE and searches <= 4
+    assert RunCost(config, "j3", normalized=True)(floored.x) < 1e-6
+    bare = optimise(cost, config.space(), [], method="auto", seed=1)
+    assert bare.warning is not None and bare.evaluations > floored.evaluations

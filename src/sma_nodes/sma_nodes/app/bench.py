@@ -177,11 +177,8 @@ def run_bench(quick: bool = False, log=print) -> dict:
     figures.update(_live_figures(log, short if quick else SquareWave(0.25, 2),
                                  pairs=1 if quick else 5))
     figures.update(_realtime_figures(log, seconds=1.0 if quick else 10.0))
+    figures.update(_optimiser_figures(log, quick))
     if not quick:
-
-        study = run_study()
-        figures.update(study_wall_s=study.wall_time_s, study_runs=study.runs)
-        log(f"study: {study.runs} runs in {study.wall_time_s:.1f} s")
         every = run_study(controllers=names)
         figures.update(study_all_controllers_wall_s=every.wall_time_s,
                        study_all_controllers_runs=every.runs)
@@ -193,6 +190,45 @@ def run_bench(quick: bool = False, log=print) -> dict:
         log(f"1 h run: {hour['steps']} steps, peak RSS {hour['peak_rss_mb']:.0f} MB "
             f"(10 min run: {short['peak_rss_mb']:.0f} MB)")
     figures["load_average_end"] = list(os.getloadavg())
+    return figures
+
+
+def _optimiser_figures(log, quick: bool) -> dict:
+    """``auto`` (the default) against the thesis's 8-start Nelder-Mead, side by side (issue 26
+    item 4): the main job's optimisation (J1, 0.25 Hz x 5, seed 1, on the worker pool) with
+    each, alternately, best of 3 (of 1 with ``--quick``); unless quick, the PID study with
+    each, one after the other."""
+    from sma_nodes.app.optimise import OptimiseSettings, run_optimisation
+
+    config = RunConfig(SquareWave(0.25, 5), Gains())  # what `sma-rig main` optimises
+    figures: dict = {}
+    methods = ("auto", "nelder-mead")
+    walls: dict[str, list[float]] = {m: [] for m in methods}
+    for _ in range(1 if quick else 3):
+        for method in methods:
+            result = run_optimisation(config, OptimiseSettings(method=method))
+            walls[method].append(result.wall_time_s)
+            key = method.replace("-", "_")
+            figures.update({f"main_optimise_runs_{key}": result.evaluations,
+                            f"main_optimise_cost_{key}": result.cost,
+                            f"main_optimise_agreement_{key}": result.agreement})
+    for method in methods:
+        figures[f"main_optimise_wall_s_{method.replace('-', '_')}"] = min(walls[method])
+    figures["main_optimise_auto_to_nelder_mead"] = (
+        figures["main_optimise_wall_s_auto"] / figures["main_optimise_wall_s_nelder_mead"])
+    log(f"main job's optimisation: auto {figures['main_optimise_wall_s_auto']:.2f} s "
+        f"({figures['main_optimise_runs_auto']} runs), 8-start nelder-mead "
+        f"{figures['main_optimise_wall_s_nelder_mead']:.2f} s "
+        f"({figures['main_optimise_runs_nelder_mead']} runs)")
+    if not quick:
+        auto = run_study(method="auto")
+        nelder_mead = run_study(method="nelder-mead")
+        figures.update(study_wall_s=auto.wall_time_s, study_runs=auto.runs,
+                       study_wall_s_nelder_mead=nelder_mead.wall_time_s,
+                       study_runs_nelder_mead=nelder_mead.runs,
+                       study_auto_to_nelder_mead=auto.wall_time_s / nelder_mead.wall_time_s)
+        log(f"study: auto {auto.runs} runs in {auto.wall_time_s:.1f} s, 8-start nelder-mead "
+            f"{nelder_mead.runs} runs in {nelder_mead.wall_time_s:.1f} s")
     return figures
 
 

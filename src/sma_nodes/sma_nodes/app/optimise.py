@@ -41,7 +41,7 @@ from sma_nodes.core.optimise import (
     optimise,
 )
 from sma_nodes.core.response import Requirement, cost_text, penalised
-from sma_nodes.core.simulate import RunCost
+from sma_nodes.core.simulate import RunCost, agreement_floor
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.engine.cluster import (
     check_cluster as check_cluster,  # for the CLI (no engine import)
@@ -232,7 +232,8 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
             evaluate = _Counted(evaluate, progress)
         result = optimise(evaluate, space, starts, method=settings.method,
                           max_evaluations=settings.max_evaluations, seed=settings.seed,
-                          on_start=on_start, pool=pool)
+                          on_start=on_start, pool=pool,
+                          floor=agreement_floor(config, settings.cost))
     result.reused = progress.reused
     return result
 
@@ -262,7 +263,7 @@ def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSp
 
         result = optimise(evaluate, space, starts, method=settings.method,
                           max_evaluations=settings.max_evaluations, seed=settings.seed,
-                          on_start=on_start)
+                          on_start=on_start, floor=agreement_floor(config, settings.cost))
     _cost, _parameters, costs, controller = evaluate.best
     return result, {"normalized": costs.value(settings.cost, True), "controller": controller,
                     "bags": str(folder)}

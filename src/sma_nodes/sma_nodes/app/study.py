@@ -38,6 +38,7 @@ from sma_nodes.core import controllers as registry
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
 from sma_nodes.core.optimise import (
+    AGREEMENT_FLOOR_E_N,
     StartResult,
     agreement,
     check_method,
@@ -47,7 +48,7 @@ from sma_nodes.core.optimise import (
 from sma_nodes.core.params import FodSurface, Wire
 from sma_nodes.core.reference import SquareWave, Step
 from sma_nodes.core.schedule import Scheme
-from sma_nodes.core.simulate import RunConfig, RunCost, run_cost, simulate
+from sma_nodes.core.simulate import RunConfig, RunCost, agreement_floor, run_cost, simulate
 from sma_nodes.core.thesis import TABLES, at_most_printed
 from sma_nodes.engine.parallel import RunPool
 
@@ -85,8 +86,11 @@ class RowResult:
 
     @property
     def agreement(self) -> str:
-        """Independent searches of the row within 1 % of its best cost, "k/n"."""
-        return agreement(self.starts)
+        """Independent searches of the row within 1 % of its best cost (or 1e-6 of e_n),
+        "k/n"."""
+        best = min((s.cost for s in self.starts), default=0.0)
+        unit = best / self.normalized if self.normalized > 0 and best > 0 else 0.0
+        return agreement(self.starts, AGREEMENT_FLOOR_E_N * unit)
 
     @property
     def controller(self) -> str:
@@ -159,10 +163,10 @@ class _Task:
 
     def __call__(self, item: tuple[Row, ControllerParams, list, int]) -> list[StartResult]:
         row, params, starts, seed = item
-        cost = RunCost(row.config(self.cycles, self.scheme, params, self.wire, self.surface),
-                       row.cost)
-        return optimise(cost, params.space(), starts, self.method, self.max_evaluations,
-                        seed).starts
+        config = row.config(self.cycles, self.scheme, params, self.wire, self.surface)
+        return optimise(RunCost(config, row.cost), params.space(), starts, self.method,
+                        self.max_evaluations, seed,
+                        floor=agreement_floor(config, row.cost)).starts
 
 
 @dataclass(frozen=True)

@@ -18,16 +18,17 @@ method: ``evaluate`` maps a vector ``x`` (one value per dimension of the space) 
 is the only way a search touches a run, so the same search runs in process, through the ROS
 graph, journaled or with progress.
 
-* ``auto`` (the commands' default): rounds of ``AUTO_ROUND`` independent searches, each a
-  seeded scrambled Sobol sample of the unit cube (``AUTO_SAMPLE`` points) and Nelder-Mead in
-  the unit cube from its best point, restarted from its own result while it improves (the
-  given starts are one more search); it stops when ``AUTO_AGREE`` searches are within 1 % of
-  the best cost, else spends another round, up to ``max_evaluations`` (``AUTO_BUDGET``, the
-  runs 8 Nelder-Mead starts may spend) - and then says so (``OptimiseResult.warning``). Every
-  result reports its ``agreement`` ("3/4": searches within 1 % of the best). The searches of
-  a round run in parallel over a pool, each whole in one worker; a search's runs are fixed
-  before the round, so the result does not depend on the pool. Why this shape, measured on
-  ``benchmarks/optimiser_suite.py``: see docs/optimisation.md.
+* ``auto`` (the commands' default): independent searches, each a seeded scrambled Sobol
+  sample of the unit cube (``AUTO_SAMPLE`` points) and Nelder-Mead in the unit cube from its
+  best point, restarted from its own result while it improves (the given starts are the first
+  search), one after the other until ``AUTO_AGREE`` of them are within 1 % of the best cost
+  (or ``floor``, for optima near 0), up to ``max_evaluations`` (``AUTO_BUDGET``, the runs 8
+  Nelder-Mead starts may spend) - and then it says so (``OptimiseResult.warning``); the best
+  point is then polished in the gains. Every result reports its ``agreement`` ("3/4":
+  searches within 1 % of the best). Over a pool the next searches run side by side, each
+  whole in one worker, and a search's runs are fixed before it starts, so the result does not
+  depend on the pool. Why this shape, measured on ``benchmarks/optimiser_suite.py``: see
+  docs/optimisation.md.
 * ``nelder-mead``: the thesis's local search, with fminsearch's coefficients (reflection 1,
   expansion 2, contraction 1/2, shrink 1/2 - scipy's defaults), its initial simplex (5 % of each
   non-zero value, 0.00025 for a zero one) and tolerances, bounded to the space, from every start;
@@ -77,7 +78,10 @@ CMA_START_STEP = 0.1  # CMA-ES's step (unit cube) about a given start
 
 class Pool(Protocol):
     """What the optimisers need of a pool of workers (``RunPool``, ``DaskPool``, ...):
-    ``function`` over ``items``, the results in the items' order."""
+    ``function`` over ``items``, the results in the items' order, and how many workers it
+    has (``auto`` runs that many searches side by side)."""
+
+    workers: int
 
     def map(self, function: Callable[[Any], Any], items: Iterable[Any]) -> Iterable[Any]: ...
 
@@ -370,9 +374,13 @@ GLOBAL = {"differential-evolution": _differential_evolution, "cma": _cma, "tpe":
 AUTO_SAMPLE = 32        # Sobol points of each search's global phase (unit cube)
 AUTO_STEP = 0.1         # edge of the local search's first simplex (unit cube)
 AUTO_SEARCH_RUNS = 600  # at most this many runs per search (sample and local search)
-AUTO_ROUND = 4          # independent searches per round (in parallel over a pool)
-AUTO_AGREE = 3          # enough: this many searches within AGREEMENT of the best cost
-AGREEMENT = 0.01        # "within 1 % of the best cost"
+AUTO_AGREE = 3          # enough: this many searches within AUTO_STOP of the best cost
+AGREEMENT = 0.01        # "within 1 % of the best cost" ...
+AUTO_STOP = AGREEMENT   # auto stops when AUTO_AGREE searches are this close (relative)
+AUTO_STOP_FLOOR = 0.1   # ... or this share of ``floor`` close (absolute: 1e-7 of e_n)
+AUTO_GLOBAL_EVERY = 3   # every third search of auto is differential evolution (``_Global``)
+AGREEMENT_FLOOR_E_N = 1e-6  # ... or within 1e-6 of e_n where the optimum is ~0 (J3 at 0.08 Hz:
+                        # 1e-21 and 1e-9 agree); callers give it in their cost's units (``floor``)
 # costs from here up are penalties of infeasible runs (core.response.penalised, --require):
 # searches that end there never agree, however close their penalties are
 INFEASIBLE = 1e9
@@ -381,23 +389,25 @@ AUTO_FTOL = 1e-6        # ... and spread of its costs (relative) at convergence
 AUTO_POLISH = 600       # at most this many runs polish the best search's point (``polish``)
 
 
-def agreement(results: Sequence[StartResult]) -> str:
+def agreement(results: Sequence[StartResult], floor: float = 0.0) -> str:
     """``k/n``: of a search's independent searches (auto's searches; else Nelder-Mead's starts
-    or a global method's polishes), how many are within ``AGREEMENT`` of the best cost."""
+    or a global method's polishes), how many are within ``AGREEMENT`` of the best cost (or
+    within ``floor`` of it, an absolute tolerance in the cost's units)."""
     phases = {r.phase for r in results}
     chosen = [r.cost for r in results
               if (r.phase == "search" if "search" in phases else r.phase != "global")]
-    return f"{agreement_count(chosen)}/{len(chosen)}"
+    return f"{agreement_count(chosen, floor=floor)}/{len(chosen)}"
 
 
-def agreement_count(costs: Sequence[float], tolerance: float = AGREEMENT) -> int:
-    """How many of ``costs`` are within ``tolerance`` (relative) of the lowest one; an
-    infeasible run's penalty (>= ``INFEASIBLE``) agrees with nothing."""
+def agreement_count(costs: Sequence[float], tolerance: float = AGREEMENT,
+                    floor: float = 0.0) -> int:
+    """How many of ``costs`` are within ``tolerance`` (relative) or ``floor`` (absolute) of
+    the lowest one; an infeasible run's penalty (>= ``INFEASIBLE``) agrees with nothing."""
     finite = [c for c in costs if math.isfinite(c) and c < INFEASIBLE]
     if not finite:
         return 0
     best = min(finite)
-    return sum(c <= best + tolerance * abs(best) + 1e-300 for c in finite)
+    return sum(c <= best + max(tolerance * abs(best), floor) + 1e-300 for c in finite)
 
 
 class _Counted:
@@ -478,6 +488,27 @@ def _sobol(size: int, count: int, seed: np.random.SeedSequence) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class _Global:
+    """An independent search of ``auto`` by another method: differential evolution over the
+    unit cube (``_differential_evolution``, seeded, ``runs`` in all, unpolished). Its basins
+    are not Nelder-Mead's, so when Nelder-Mead searches agree on a basin that is not the best,
+    it is the search that disagrees (PID J2 0.125 Hz x 5, inverse-PID J3 0.5 Hz x 2)."""
+
+    seed: int
+
+    def search(self, evaluate: Callable[[np.ndarray], float], space: SearchSpace,
+               runs: int) -> StartResult:
+        budget = _Budget(evaluate, space, runs)
+        try:
+            converged = _differential_evolution(budget, [], self.seed)
+        except _Spent:
+            converged = False
+        x = budget.best_x if budget.best_x is not None else space.from_unit(
+            np.full(space.size, 0.5))
+        return StartResult(x, x, budget.best_cost, budget.count, converged, "search")
+
+
+@dataclass(frozen=True)
 class _AutoSearch:
     """One independent search of ``auto`` (a picklable task): a global phase - a scrambled
     Sobol sample of the unit cube (seeded), or the given starts - then Nelder-Mead in the
@@ -490,7 +521,9 @@ class _AutoSearch:
     step: float = AUTO_STEP
 
     def __call__(self, item: tuple[Any, int]) -> StartResult:
-        seed, runs = item  # a SeedSequence, or the given starts (a tuple of vectors)
+        seed, runs = item  # a SeedSequence, the given starts (a tuple of vectors), or _Global
+        if isinstance(seed, _Global):
+            return seed.search(self.evaluate, self.space, runs)
         f = _Counted(self.evaluate, self.space, runs)
         if isinstance(seed, np.random.SeedSequence):
             units = list(_sobol(self.space.size, self.sample, seed))
@@ -518,51 +551,71 @@ class _AutoSearch:
                            "search")
 
 
+def _search_item(n: int, given: list, seed: int | None) -> Any:
+    """What ``auto``'s search number ``n`` is: every ``AUTO_GLOBAL_EVERY``-th one differential
+    evolution (seeded by spawn key 1000 + n), the others Nelder-Mead searches - the given
+    starts first, then Sobol samples seeded by spawn keys 0, 1, 2, ... in their order."""
+    if n % AUTO_GLOBAL_EVERY == AUTO_GLOBAL_EVERY - 1:
+        state = np.random.SeedSequence(seed, spawn_key=(1000 + n,)).generate_state(1)[0]
+        return _Global(int(state % 2**31))
+    local = n - n // AUTO_GLOBAL_EVERY  # Nelder-Mead searches before this one
+    if local < len(given):
+        return given[local]
+    return np.random.SeedSequence(seed, spawn_key=(local - len(given),))
+
+
 def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
           starts: Sequence[np.ndarray], budget_runs: int, seed: int | None,
-          done: Callable[[StartResult], None], pool: Pool | None) -> str | None:
-    """``auto``: rounds of ``AUTO_ROUND`` independent seeded searches (``_AutoSearch``; the
-    given starts are one more search of the first round) until ``AUTO_AGREE`` of them are
-    within ``AGREEMENT`` of the best cost, or the budget is spent; returns a warning when the
-    budget ran out first. A round's searches run in parallel over ``pool``; each search's
-    runs are fixed before the round, so results do not depend on the pool."""
+          done: Callable[[StartResult], None], pool: Pool | None,
+          floor: float = 0.0) -> str | None:
+    """``auto``: independent searches (``_AutoSearch``; the given starts are the first, then
+    seeded ones), one after the other, until ``AUTO_AGREE`` of them are within ``AGREEMENT``
+    (or ``floor``) of the best cost, or the budget is spent; returns a warning when the budget
+    ran out first. Then the best point is polished in the gains.
+
+    Each search has the same share of runs and is the same whenever it runs, so over a
+    ``pool`` the next searches run side by side ahead of the verdict (as many as the pool has
+    workers), and those after the one that reached agreement are dropped: the result does
+    not depend on the pool. Stopping at the first agreeing search, not at the end of a round
+    of four, saved 16 % of the optimiser suite's runs with the same results (docs)."""
     task = _AutoSearch(evaluate, space)
     costs: list[float] = []
-    best: list[StartResult] = []
-    spent, index = 0, 0
-    warning = None
+    best: StartResult | None = None
+    spent = 0
     rounds = budget_runs - min(AUTO_POLISH, budget_runs // 8)  # the rest: the final polish
-    pending: list[Any] = [tuple(map(tuple, starts))] if len(starts) else []
-    while True:
-        seeds = [np.random.SeedSequence(seed, spawn_key=(index + k,))
-                 for k in range(AUTO_ROUND)]
-        index += AUTO_ROUND
-        items = pending + seeds
-        pending = []
-        share = min(AUTO_SEARCH_RUNS, (rounds - spent) // len(items))
-        if share < AUTO_SAMPLE + space.size + 1:
-            if costs:
-                break
-            items, share = items[:1], rounds  # a budget too small for a round: one search
-        mapped = pool.map(task, [(s, share) for s in items]) if pool else map(
-            task, [(s, share) for s in items])
+    share = min(AUTO_SEARCH_RUNS, rounds)  # below one search's sample: one search of them all
+    given = [tuple(map(tuple, starts))] if len(starts) else []
+    ahead = max(1, int(pool.workers)) if pool is not None else 1
+    index = 0  # searches launched
+    agreed = False
+    while not agreed:
+        batch = [_search_item(n, given, seed) for n in range(index, index + ahead)]
+        index += ahead
+        mapped = (pool.map(task, [(item, share) for item in batch]) if pool and ahead > 1
+                  else map(task, [(item, share) for item in batch]))
         for result in mapped:
+            if costs and spent + share > rounds:
+                break  # the budget cannot pay for this search: it is dropped
             spent += result.evaluations
             costs.append(result.cost)
-            best = [min([*best, result], key=lambda r: r.cost)]
+            best = result if best is None or result.cost < best.cost else best
             done(result)
-        if agreement_count(costs) >= AUTO_AGREE:
+            agreed = agreement_count(costs, AUTO_STOP, AUTO_STOP_FLOOR * floor) >= AUTO_AGREE
+            if agreed:
+                break
+        if not agreed and spent + share > rounds:
             break
-    if agreement_count(costs) < AUTO_AGREE:
-        warning = (f"auto: only {agreement_count(costs)}/{len(costs)} searches within "
-                   f"{AGREEMENT:.0%} of the best cost when the budget ({budget_runs} runs) "
-                   "ran out")
+    warning = None
+    if not agreed:
+        warning = (f"auto: only {agreement_count(costs, floor=floor)}/{len(costs)} searches "
+                   f"within {AGREEMENT:.0%} of the best cost when the budget ({budget_runs} "
+                   "runs) ran out")
     runs = min(AUTO_POLISH, budget_runs - spent)
-    if best and runs > space.size + 1 and math.isfinite(best[0].cost):
+    if best is not None and runs > space.size + 1 and math.isfinite(best.cost):
         # the bottom of the best basin, in the gains themselves (fminsearch's simplex, 5 % of
         # each value): the unit cube's simplex stops short in the long valleys at low
         # frequencies (J1 0.05 Hz: +0.4-0.9 % before this polish)
-        done(polish(evaluate, space, best[0].x, best[0].cost, runs))
+        done(polish(evaluate, space, best.x, best.cost, runs))
     return warning
 
 
@@ -570,7 +623,7 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
              starts: Sequence[np.ndarray], method: str = "nelder-mead",
              max_evaluations: int | None = None, seed: int | None = None,
              on_start: Callable[[StartResult], None] | None = None,
-             pool: Pool | None = None) -> OptimiseResult:
+             pool: Pool | None = None, floor: float = 0.0) -> OptimiseResult:
     """The best point of ``space`` for ``evaluate``.
 
     ``nelder-mead``: a search from every start, ``max_evaluations`` each (fminsearch's 600 by
@@ -578,6 +631,8 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     e.g. a ``RunCost`` adapter) with the same results. Global methods: one search of
     ``max_evaluations`` runs in all (``BUDGETS[method]`` by default), seeded by ``seed`` and the
     ``starts``, then polished; a pool evaluates CMA-ES's generations in parallel.
+    ``floor``: costs this close (absolute, the cost's units) agree, whatever 1 % of them is
+    (``AGREEMENT_FLOOR_E_N``; ``core.simulate.agreement_floor`` gives it for a run's cost).
     """
     check_method(method)
     budget_runs = check_budget(max_evaluations) or default_budget(method)
@@ -592,7 +647,7 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
 
     warning = None
     if method == "auto":
-        warning = _auto(evaluate, space, starts, budget_runs, seed, done, pool)
+        warning = _auto(evaluate, space, starts, budget_runs, seed, done, pool, floor)
     elif method == "nelder-mead":
         if not starts:
             raise ParameterError("starts", 0, "nelder-mead needs at least one start")
@@ -617,4 +672,4 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     best = min(results, key=lambda r: r.cost)
     return OptimiseResult(best.x, best.cost, sum(r.evaluations for r in results),
                           time.perf_counter() - began, results, method=method,
-                          agreement=agreement(results), warning=warning)
+                          agreement=agreement(results, floor), warning=warning)

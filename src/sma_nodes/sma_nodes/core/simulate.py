@@ -28,8 +28,9 @@ from sma_nodes.core import controllers, kernel
 from sma_nodes.core.bench import GROUPS, Bench, BenchSetup, bench_specs
 from sma_nodes.core.controllers import ControllerParams
 from sma_nodes.core.controllers.pid import Gains
-from sma_nodes.core.costs import RESPONSE_COSTS, CostAccumulator, Costs
+from sma_nodes.core.costs import RESPONSE_COSTS, THESIS_COSTS, CostAccumulator, Costs
 from sma_nodes.core.model import Controller, Plant
+from sma_nodes.core.optimise import AGREEMENT_FLOOR_E_N
 from sma_nodes.core.params import CurrentLimits, FodSurface, Wire
 from sma_nodes.core.reference import (
     Reference,
@@ -393,6 +394,27 @@ def _simulate_bench(config: RunConfig, keep_trajectory: bool, sink: ChunkSink | 
 def run_cost(config: RunConfig, cost: str, normalized: bool = False) -> float:
     """The cost of one run (what the optimiser minimises)."""
     return simulate(config, response=cost in RESPONSE_COSTS).costs.value(cost, normalized)
+
+
+def cost_unit(config: RunConfig, cost: str) -> float | None:
+    """The raw cost (j1, j2, j3) whose normalized error e_n is 1: that of a contraction that
+    stays 0 (eq. 6.2-6.8 normalise by exactly that), on the run's own sample grid; None for
+    the step-response costs. Depends on the reference and the step only."""
+    if cost not in THESIS_COSTS:
+        return None
+    zero = CostAccumulator(config.reference)
+    for t_ns, _, r in grid_chunks(config.scheme, config.reference, CHUNK_STEPS):
+        start = 0 if zero.samples == 0 else 1  # a later chunk's first sample ends the last
+        zero.feed(t_ns[start:], r[start:], np.zeros(len(t_ns) - start))
+    value = zero.result().value(cost)
+    return value if value and value > 0 else None
+
+
+def agreement_floor(config: RunConfig, cost: str) -> float:
+    """``AGREEMENT_FLOOR_E_N`` in the raw units of ``cost`` for runs of ``config``: searches
+    whose costs are this close agree however small the optimum (0 for the response costs)."""
+    unit = cost_unit(config, cost)
+    return AGREEMENT_FLOOR_E_N * unit if unit else 0.0
 
 
 @dataclass(frozen=True)
