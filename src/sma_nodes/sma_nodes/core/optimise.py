@@ -376,11 +376,12 @@ AUTO_STEP = 0.1         # edge of the local search's first simplex (unit cube)
 AUTO_SEARCH_RUNS = 600  # at most this many runs per search (sample and local search)
 AUTO_AGREE = 3          # enough: this many searches within AUTO_STOP of the best cost
 AGREEMENT = 0.01        # "within 1 % of the best cost" ...
-AUTO_STOP = AGREEMENT   # auto stops when AUTO_AGREE searches are this close (relative)
+# ... or within 1e-6 of e_n where the optimum is ~0 (J3 at 0.08 Hz: 1e-21 and 1e-9 agree);
+# callers give it in their cost's units (``floor``)
+AGREEMENT_FLOOR_E_N = 1e-6
+AUTO_STOP = AGREEMENT   # auto stops when AUTO_AGREE searches are this close (relative) ...
 AUTO_STOP_FLOOR = 0.1   # ... or this share of ``floor`` close (absolute: 1e-7 of e_n)
 AUTO_GLOBAL_EVERY = 3   # every third search of auto is differential evolution (``_Global``)
-AGREEMENT_FLOOR_E_N = 1e-6  # ... or within 1e-6 of e_n where the optimum is ~0 (J3 at 0.08 Hz:
-                        # 1e-21 and 1e-9 agree); callers give it in their cost's units (``floor``)
 # costs from here up are penalties of infeasible runs (core.response.penalised, --require):
 # searches that end there never agree, however close their penalties are
 INFEASIBLE = 1e9
