@@ -19,9 +19,10 @@ from commands import one_line_error, sma_rig
 from ros_harness import spin_until
 
 from sma_nodes.bags.reader import read_bag
+from sma_nodes.cli.options import tune_dimension
 from sma_nodes.core import Gains, RunConfig, Scheme, SquareWave, simulate
 from sma_nodes.core.optimise import optimise
-from sma_nodes.core.simulate import RunCost
+from sma_nodes.core.simulate import RunCost, agreement_floor
 from sma_nodes.core.space import Dimension, SearchSpace
 from sma_nodes.errors import ParameterError
 
@@ -255,6 +256,33 @@ def test_optimise_tunes_the_foreign_pid_to_the_in_process_optimum(foreign, names
     assert graph["cost"] == pytest.approx(local.cost, rel=1e-9)
     assert graph["controller"]["node"] == f"{namespace}/pid"
     assert len(list(tmp_path.glob("optimise_*/evaluation_*"))) == local.evaluations
+
+
+def test_auto_through_the_graph_is_lean_and_equals_lean_auto_in_process(foreign, namespace,
+                                                                       tmp_path):
+    """The default method through the graph is ``auto`` with short searches (issue 26 item 5:
+    runs there cost seconds): the foreign PID's tuning is the in-process lean search of the
+    project's PID, evaluation for evaluation, and says so (``lean``)."""
+    foreign()
+    start = (0.14, 0.0, 0.0)
+    out = sma_rig("optimise", "--backend", "graph", "--controller", "external",
+                  "--namespace", namespace, "--tune", "kp:0:1000", "--tune", "ki:0:1000",
+                  "--tune", "kd:0:1000", "--start", ",".join(map(str, start)), "--starts", "1",
+                  "--max-evaluations", "60", *FAST, "--bag-dir", str(tmp_path), "--json",
+                  "--timeout", "30", timeout=600)
+    graph = json.loads(out.stdout)
+    config = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0), FAST_SCHEME)
+    # --tune NAME:0:1000 is a linear axis (the PID's own space is log0): the same space here
+    space = SearchSpace(tuple(tune_dimension(f"{name}:0:1000") for name in ("kp", "ki", "kd")))
+    local = optimise(RunCost(config, "j1"), space, [np.array(start)], method="auto",
+                     max_evaluations=60, seed=1, lean=True,
+                     floor=agreement_floor(config, "j1"))
+    assert graph["method"] == "auto" and graph["lean"] is True
+    assert graph["evaluations"] == local.evaluations <= 60
+    assert graph["agreement"] == local.agreement
+    assert graph["parameters"] == pytest.approx(
+        dict(zip(("kp", "ki", "kd"), local.x.tolist())), rel=1e-9, abs=1e-12)
+    assert graph["cost"] == pytest.approx(local.cost, rel=1e-9)
 
 
 @pytest.mark.parametrize(("fault", "message"), [

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 from commands import sma_rig
 
+from sma_nodes.app.optimise import OptimiseSettings
 from sma_nodes.core import Gains, RunConfig, SquareWave, Step, controllers
 from sma_nodes.core.optimise import (
     AUTO_AGREE,
+    AUTO_LEAN_RUNS,
     BUDGETS,
     agreement_count,
     initial_points,
@@ -205,3 +207,24 @@ def test_auto_stops_at_agreement_on_an_optimum_near_zero():
     assert RunCost(config, "j3", normalized=True)(floored.x) < 1e-6
     bare = optimise(cost, config.space(), [], method="auto", seed=1)
     assert bare.warning is not None and bare.evaluations > floored.evaluations
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_lean_auto_finds_the_issue_optimum_in_a_fraction_of_the_runs(seed):
+    """``lean`` (the default through the graph): searches of at most ``AUTO_LEAN_RUNS`` runs,
+    a 50-run polish. On the issue's case it still reaches the optimum (e_n 0.5232, Kp 0.1636),
+    with agreement, in under half the runs of the full search."""
+    cost = RunCost(HARD, "j1")
+    lean = optimise(cost, HARD.space(), [], method="auto", seed=seed, lean=True)
+    full = optimise(cost, HARD.space(), [], method="auto", seed=seed)
+    assert RunCost(HARD, "j1", normalized=True)(lean.x) <= 0.5284
+    assert all(s.evaluations <= AUTO_LEAN_RUNS for s in lean.starts if s.phase == "search")
+    assert lean.warning is None and int(lean.agreement.split("/")[0]) >= AUTO_AGREE
+    assert lean.evaluations < 0.5 * full.evaluations
+
+
+def test_the_graph_backend_and_a_foreign_controller_search_lean_by_default():
+    assert OptimiseSettings(backend="graph").lean_search
+    assert not OptimiseSettings().lean_search  # in process: a run costs a millisecond
+    assert OptimiseSettings(lean=True).lean_search
+    assert not OptimiseSettings(backend="graph", lean=False).lean_search

@@ -181,6 +181,7 @@ def optimise_job(config: RunConfig, settings: OptimiseSettings,
                "reused_from_journal": result.reused, "cost_function": settings.cost,
                "method": settings.method, "reference": config.reference.describe(),
                "backend": settings.backend, "agreement": result.agreement,
+               "lean": settings.method == "auto" and settings.lean_search,
                "warning": result.warning}
     if settings.requirements:  # how the optimum meets each: value, met, active
         summary["cost"] = final.value(settings.cost)  # its own, not the infeasible's penalty
@@ -277,6 +278,7 @@ def tune_job(config: RunConfig, settings: OptimiseSettings, space, spawn: bool =
             "method": settings.method, "reference": config.reference.describe(),
             "backend": "graph", "controller": best["controller"],
             "agreement": result.agreement, "warning": result.warning,
+            "lean": settings.method == "auto" and settings.lean_search,
             "starts": [{"start": r.start.tolist(), "x": r.x.tolist(), "cost": r.cost,
                         "evaluations": r.evaluations, "converged": r.converged}
                        for r in result.starts],

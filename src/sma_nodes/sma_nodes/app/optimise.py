@@ -74,6 +74,14 @@ class OptimiseSettings:
     space: SearchSpace | None = None  # None: the controller's declared space (config.space())
     compose: bool = False  # graph: the rig's nodes in this process (compose.ComposedRig)
     requirements: tuple[Requirement, ...] = ()  # --require: bounds on the step response
+    lean: bool | None = None  # auto's short searches (None: where runs go through the graph)
+
+    @property
+    def lean_search(self) -> bool:
+        """``auto`` with short searches (``core.optimise.AUTO_LEAN_RUNS``): asked for, or by
+        default where every run goes through the ROS graph (the graph backend, a foreign
+        controller), a run there costs seconds where in process it costs a millisecond."""
+        return self.backend == "graph" if self.lean is None else bool(self.lean)
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -233,7 +241,8 @@ def run_optimisation(config: RunConfig, settings: OptimiseSettings,
         result = optimise(evaluate, space, starts, method=settings.method,
                           max_evaluations=settings.max_evaluations, seed=settings.seed,
                           on_start=on_start, pool=pool,
-                          floor=agreement_floor(config, settings.cost))
+                          floor=agreement_floor(config, settings.cost),
+                          lean=settings.lean_search)
     result.reused = progress.reused
     return result
 
@@ -263,7 +272,8 @@ def tune_external(config: RunConfig, settings: OptimiseSettings, space: SearchSp
 
         result = optimise(evaluate, space, starts, method=settings.method,
                           max_evaluations=settings.max_evaluations, seed=settings.seed,
-                          on_start=on_start, floor=agreement_floor(config, settings.cost))
+                          on_start=on_start, floor=agreement_floor(config, settings.cost),
+                          lean=settings.lean_search)
     _cost, _parameters, costs, controller = evaluate.best
     return result, {"normalized": costs.value(settings.cost, True), "controller": controller,
                     "bags": str(folder)}

@@ -270,6 +270,10 @@ def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--max-evaluations", type=int, default=None,
                        help="nelder-mead: per start (fminsearch: 200 x 3 = 600); a global "
                        f"method: its whole search (defaults {budgets})")
+    group.add_argument("--lean", action=argparse.BooleanOptionalAction, default=None,
+                       help="auto: searches of at most 100 runs and a 50-run polish, for "
+                       "runs that cost seconds (the default with --backend graph and "
+                       "--controller external; --no-lean: the full searches there too)")
     group.add_argument("--bounds", action="append", metavar="NAME=LOW:HIGH",
                        help="search NAME only within [LOW, HIGH] (repeatable; default: the "
                        "controller's declared bounds, see sma-rig controllers)")

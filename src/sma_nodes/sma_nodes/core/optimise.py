@@ -388,6 +388,11 @@ INFEASIBLE = 1e9
 AUTO_XTOL = 1e-4        # local search: simplex size (unit cube) ...
 AUTO_FTOL = 1e-6        # ... and spread of its costs (relative) at convergence
 AUTO_POLISH = 600       # at most this many runs polish the best search's point (``polish``)
+# ``lean`` auto, where a run is expensive (through the graph, on hardware): searches of at
+# most 100 runs and a polish of 50 (the optimiser suite: 158/170 within 1 % in a median of
+# 450 runs, against 164/170 in 1,928; Optuna's TPE in the same shape: docs/optimisation.md)
+AUTO_LEAN_RUNS = 100
+AUTO_LEAN_POLISH = 50
 
 
 def agreement(results: Sequence[StartResult], floor: float = 0.0) -> str:
@@ -568,7 +573,7 @@ def _search_item(n: int, given: list, seed: int | None) -> Any:
 def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
           starts: Sequence[np.ndarray], budget_runs: int, seed: int | None,
           done: Callable[[StartResult], None], pool: Pool | None,
-          floor: float = 0.0) -> str | None:
+          floor: float = 0.0, lean: bool = False) -> str | None:
     """``auto``: independent searches (``_AutoSearch``; the given starts are the first, then
     seeded ones), one after the other, until ``AUTO_AGREE`` of them are within ``AGREEMENT``
     (or ``floor``) of the best cost, or the budget is spent; returns a warning when the budget
@@ -583,8 +588,10 @@ def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     costs: list[float] = []
     best: StartResult | None = None
     spent = 0
-    rounds = budget_runs - min(AUTO_POLISH, budget_runs // 8)  # the rest: the final polish
-    share = min(AUTO_SEARCH_RUNS, rounds)  # below one search's sample: one search of them all
+    polish_runs = AUTO_LEAN_POLISH if lean else AUTO_POLISH
+    rounds = budget_runs - min(polish_runs, budget_runs // 8)  # the rest: the final polish
+    # below one search's sample: one search of them all
+    share = min(AUTO_LEAN_RUNS if lean else AUTO_SEARCH_RUNS, rounds)
     given = [tuple(map(tuple, starts))] if len(starts) else []
     ahead = max(1, int(pool.workers)) if pool is not None else 1
     index = 0  # searches launched
@@ -611,7 +618,7 @@ def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
         warning = (f"auto: only {agreement_count(costs, floor=floor)}/{len(costs)} searches "
                    f"within {AGREEMENT:.0%} of the best cost when the budget ({budget_runs} "
                    "runs) ran out")
-    runs = min(AUTO_POLISH, budget_runs - spent)
+    runs = min(polish_runs, budget_runs - spent)
     if best is not None and runs > space.size + 1 and math.isfinite(best.cost):
         # the bottom of the best basin, in the gains themselves (fminsearch's simplex, 5 % of
         # each value): the unit cube's simplex stops short in the long valleys at low
@@ -624,7 +631,8 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
              starts: Sequence[np.ndarray], method: str = "nelder-mead",
              max_evaluations: int | None = None, seed: int | None = None,
              on_start: Callable[[StartResult], None] | None = None,
-             pool: Pool | None = None, floor: float = 0.0) -> OptimiseResult:
+             pool: Pool | None = None, floor: float = 0.0,
+             lean: bool = False) -> OptimiseResult:
     """The best point of ``space`` for ``evaluate``.
 
     ``nelder-mead``: a search from every start, ``max_evaluations`` each (fminsearch's 600 by
@@ -634,6 +642,9 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     ``starts``, then polished; a pool evaluates CMA-ES's generations in parallel.
     ``floor``: costs this close (absolute, the cost's units) agree, whatever 1 % of them is
     (``AGREEMENT_FLOOR_E_N``; ``core.simulate.agreement_floor`` gives it for a run's cost).
+    ``lean`` (``auto`` only): runs are expensive, so shorter searches (``AUTO_LEAN_RUNS``) and
+    polish (``AUTO_LEAN_POLISH``), the same agreement; the graph backend and a foreign
+    controller's tuning use it.
     """
     check_method(method)
     budget_runs = check_budget(max_evaluations) or default_budget(method)
@@ -648,7 +659,7 @@ def optimise(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
 
     warning = None
     if method == "auto":
-        warning = _auto(evaluate, space, starts, budget_runs, seed, done, pool, floor)
+        warning = _auto(evaluate, space, starts, budget_runs, seed, done, pool, floor, lean)
     elif method == "nelder-mead":
         if not starts:
             raise ParameterError("starts", 0, "nelder-mead needs at least one start")
