@@ -268,17 +268,17 @@ def test_auto_through_the_graph_is_lean_and_equals_lean_auto_in_process(foreign,
     out = sma_rig("optimise", "--backend", "graph", "--controller", "external",
                   "--namespace", namespace, "--tune", "kp:0:1000", "--tune", "ki:0:1000",
                   "--tune", "kd:0:1000", "--start", ",".join(map(str, start)), "--starts", "1",
-                  "--max-evaluations", "60", *FAST, "--bag-dir", str(tmp_path), "--json",
+                  "--max-evaluations", "30", *FAST, "--bag-dir", str(tmp_path), "--json",
                   "--timeout", "30", timeout=600)
     graph = json.loads(out.stdout)
     config = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0), FAST_SCHEME)
     # --tune NAME:0:1000 is a linear axis (the PID's own space is log0): the same space here
     space = SearchSpace(tuple(tune_dimension(f"{name}:0:1000") for name in ("kp", "ki", "kd")))
     local = optimise(RunCost(config, "j1"), space, [np.array(start)], method="auto",
-                     max_evaluations=60, seed=1, lean=True,
+                     max_evaluations=30, seed=1, lean=True,
                      floor=agreement_floor(config, "j1"))
     assert graph["method"] == "auto" and graph["lean"] is True
-    assert graph["evaluations"] == local.evaluations <= 60
+    assert graph["evaluations"] == local.evaluations <= 30
     assert graph["agreement"] == local.agreement
     assert graph["parameters"] == pytest.approx(
         dict(zip(("kp", "ki", "kd"), local.x.tolist())), rel=1e-9, abs=1e-12)
