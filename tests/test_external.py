@@ -237,18 +237,26 @@ def test_a_controller_without_parameter_services_runs_all_the_same(foreign, name
     assert live["controller"]["violations"] == []
 
 
+PID_START = (0.14, 0.0, 0.0)
+PID_CONFIG = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0), FAST_SCHEME)
+
+
+def tune_foreign_pid(namespace, tmp_path, *options: str) -> dict:
+    """``optimise`` of the foreign PID's kp, ki, kd through the graph from ``PID_START``."""
+    out = sma_rig("optimise", "--backend", "graph", "--controller", "external",
+                  "--namespace", namespace, "--tune", "kp:0:1000", "--tune", "ki:0:1000",
+                  "--tune", "kd:0:1000", "--start", ",".join(map(str, PID_START)),
+                  "--starts", "1", *options, *FAST, "--bag-dir", str(tmp_path), "--json",
+                  "--timeout", "30", timeout=600)
+    return json.loads(out.stdout)
+
+
 def test_optimise_tunes_the_foreign_pid_to_the_in_process_optimum(foreign, namespace,
                                                                   tmp_path):
     foreign()
-    start = (0.14, 0.0, 0.0)
-    out = sma_rig("optimise", "--backend", "graph", "--controller", "external",
-                  "--namespace", namespace, "--tune", "kp:0:1000", "--tune", "ki:0:1000",
-                  "--tune", "kd:0:1000", "--start", ",".join(map(str, start)), "--starts", "1",
-                  "--method", "nelder-mead", *FAST, "--bag-dir", str(tmp_path), "--json",
-                  "--timeout", "30", timeout=600)
-    graph = json.loads(out.stdout)
-    config = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0), FAST_SCHEME)
-    local = optimise(RunCost(config, "j1"), config.space(), [np.array(start)])  # the PID's
+    graph = tune_foreign_pid(namespace, tmp_path, "--method", "nelder-mead")
+    local = optimise(RunCost(PID_CONFIG, "j1"), PID_CONFIG.space(),  # the project's PID
+                     [np.array(PID_START)])
     assert local.starts[0].converged and graph["starts"][0]["converged"]
     assert graph["evaluations"] == local.evaluations
     assert graph["parameters"] == pytest.approx(
@@ -264,19 +272,12 @@ def test_auto_through_the_graph_is_lean_and_equals_lean_auto_in_process(foreign,
     runs there cost seconds): the foreign PID's tuning is the in-process lean search of the
     project's PID, evaluation for evaluation, and says so (``lean``)."""
     foreign()
-    start = (0.14, 0.0, 0.0)
-    out = sma_rig("optimise", "--backend", "graph", "--controller", "external",
-                  "--namespace", namespace, "--tune", "kp:0:1000", "--tune", "ki:0:1000",
-                  "--tune", "kd:0:1000", "--start", ",".join(map(str, start)), "--starts", "1",
-                  "--max-evaluations", "30", *FAST, "--bag-dir", str(tmp_path), "--json",
-                  "--timeout", "30", timeout=600)
-    graph = json.loads(out.stdout)
-    config = RunConfig(SquareWave(0.25, 1), Gains(0.0, 0.0, 0.0), FAST_SCHEME)
+    graph = tune_foreign_pid(namespace, tmp_path, "--max-evaluations", "30")
     # --tune NAME:0:1000 is a linear axis (the PID's own space is log0): the same space here
     space = SearchSpace(tuple(tune_dimension(f"{name}:0:1000") for name in ("kp", "ki", "kd")))
-    local = optimise(RunCost(config, "j1"), space, [np.array(start)], method="auto",
+    local = optimise(RunCost(PID_CONFIG, "j1"), space, [np.array(PID_START)], method="auto",
                      max_evaluations=30, seed=1, lean=True,
-                     floor=agreement_floor(config, "j1"))
+                     floor=agreement_floor(PID_CONFIG, "j1"))
     assert graph["method"] == "auto" and graph["lean"] is True
     assert graph["evaluations"] == local.evaluations <= 30
     assert graph["agreement"] == local.agreement
