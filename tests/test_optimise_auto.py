@@ -61,6 +61,37 @@ def test_auto_is_reproducible_and_the_same_on_a_pool():
                                                             for s in one.starts]
 
 
+class RecordingPool:
+    """A pool of two 'workers' that runs in process and records what each ``map`` got."""
+
+    workers = 2
+
+    def __init__(self):
+        self.batches = []
+
+    def map(self, function, items):
+        items = list(items)
+        self.batches.append([item for item, _ in items])
+        return map(function, items)
+
+
+def test_over_a_pool_the_first_three_searches_start_together_the_longest_first():
+    """The three searches agreement needs start at once, differential evolution first (two
+    workers: its 600 runs on one, two Nelder-Mead searches on the other); the result, and the
+    order the searches are reported in, are those of the search one by one."""
+    cost = RunCost(HARD, "j1")
+    alone = optimise(cost, HARD.space(), [], method="auto", seed=1)
+    pool = RecordingPool()
+    over = optimise(cost, HARD.space(), [], method="auto", seed=1, pool=pool)
+    assert (over.x.tolist(), over.cost, over.evaluations, over.agreement) == (
+        alone.x.tolist(), alone.cost, alone.evaluations, alone.agreement)
+    assert [s.x.tolist() for s in over.starts] == [s.x.tolist() for s in alone.starts]
+    first, *later = pool.batches
+    assert len(first) == AUTO_AGREE and type(first[0]).__name__ == "_Global"
+    assert all(isinstance(item, np.random.SeedSequence) for item in first[1:])
+    assert alone.agreement.endswith("/4") and [len(b) for b in later] == [2]  # one more pair
+
+
 def test_auto_refines_a_given_start_and_never_ends_above_it():
     cost = RunCost(HARD, "j3")
     thesis = np.array([1.1477, 0.4265, 1.346])

@@ -55,6 +55,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from sma_nodes.core.sampling import latin_hypercube, sobol
 from sma_nodes.core.space import SearchSpace
 from sma_nodes.errors import ParameterError
 
@@ -299,10 +300,9 @@ def _differential_evolution(budget: _Budget, starts: list[np.ndarray],
     n = budget.space.size
     members = DE_POPULATION * n
     from scipy import optimize  # deferred, as cma and optuna below: each method loads only
-    from scipy.stats import qmc  # its own library (scipy.optimize, scipy.stats, cma and optuna
-    # take 0.5-3 s each to import)
+    # its own library (scipy.optimize, cma and optuna take 0.5-3 s each to import)
 
-    init = qmc.LatinHypercube(d=n, seed=np.random.default_rng(seed)).random(members)
+    init = latin_hypercube(members, n, seed)
     for k, start in enumerate(starts[:members]):
         init[k] = budget.space.to_unit(start)
     found = optimize.differential_evolution(
@@ -487,12 +487,6 @@ def simplex_search(f: Callable[[np.ndarray], float], u0: np.ndarray, step: float
                     fsim[j] = f(sim[j])
 
 
-def _sobol(size: int, count: int, seed: np.random.SeedSequence) -> np.ndarray:
-    from scipy.stats import qmc  # deferred: see _differential_evolution
-
-    return qmc.Sobol(d=size, scramble=True, seed=np.random.default_rng(seed)).random(count)
-
-
 @dataclass(frozen=True)
 class _Global:
     """An independent search of ``auto`` by another method: differential evolution over the
@@ -532,7 +526,7 @@ class _AutoSearch:
             return seed.search(self.evaluate, self.space, runs)
         f = _Counted(self.evaluate, self.space, runs)
         if isinstance(seed, np.random.SeedSequence):
-            units = list(_sobol(self.space.size, self.sample, seed))
+            units = list(sobol(self.sample, self.space.size, seed))
         else:
             units = [self.space.to_unit(s) for s in seed]
         converged, origin = False, None
@@ -557,11 +551,16 @@ class _AutoSearch:
                            "search")
 
 
+def _is_global(n: int) -> bool:
+    """Whether ``auto``'s search number ``n`` is differential evolution (``_Global``)."""
+    return n % AUTO_GLOBAL_EVERY == AUTO_GLOBAL_EVERY - 1
+
+
 def _search_item(n: int, given: list, seed: int | None) -> Any:
     """What ``auto``'s search number ``n`` is: every ``AUTO_GLOBAL_EVERY``-th one differential
     evolution (seeded by spawn key 1000 + n), the others Nelder-Mead searches - the given
     starts first, then Sobol samples seeded by spawn keys 0, 1, 2, ... in their order."""
-    if n % AUTO_GLOBAL_EVERY == AUTO_GLOBAL_EVERY - 1:
+    if _is_global(n):
         state = np.random.SeedSequence(seed, spawn_key=(1000 + n,)).generate_state(1)[0]
         return _Global(int(state % 2**31))
     local = n - n // AUTO_GLOBAL_EVERY  # Nelder-Mead searches before this one
@@ -594,13 +593,22 @@ def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     share = min(AUTO_LEAN_RUNS if lean else AUTO_SEARCH_RUNS, rounds)
     given = [tuple(map(tuple, starts))] if len(starts) else []
     ahead = max(1, int(pool.workers)) if pool is not None else 1
+    # over a pool, the first AUTO_AGREE searches (always needed, when the budget pays for
+    # them) start together, differential evolution (the longest) first, so that two workers
+    # finish them in its time (the Nelder-Mead searches on the other); counted in their order
+    first = AUTO_AGREE if ahead > 1 and rounds >= AUTO_AGREE * share else 0
+    order = sorted(range(first), key=lambda n: not _is_global(n))
     index = 0  # searches launched
     agreed = False
     while not agreed:
-        batch = [_search_item(n, given, seed) for n in range(index, index + ahead)]
-        index += ahead
+        numbers = (order + list(range(first, ahead)) if index == 0 and first
+                   else list(range(index, index + ahead)))
+        batch = [_search_item(n, given, seed) for n in numbers]
+        index += len(batch)
         mapped = (pool.map(task, [(item, share) for item in batch]) if pool and ahead > 1
                   else map(task, [(item, share) for item in batch]))
+        if numbers != sorted(numbers):  # the first batch: counted in the searches' order
+            mapped = [result for _, result in sorted(zip(numbers, mapped), key=lambda p: p[0])]
         for result in mapped:
             if costs and spent + share > rounds:
                 break  # the budget cannot pay for this search: it is dropped
