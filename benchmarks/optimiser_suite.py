@@ -5,6 +5,7 @@ cycles and step references; each result against the configuration's best-known o
 
     .venv/bin/python benchmarks/optimiser_suite.py                 # auto, seeds 1-5
     .venv/bin/python benchmarks/optimiser_suite.py --methods auto,nelder-mead,cma
+    .venv/bin/python benchmarks/optimiser_suite.py --lean          # auto as through the graph
     .venv/bin/python benchmarks/optimiser_suite.py --establish     # the best-known table
 
 A result passes when its e_n is within 1 % of the best known (1e-6 absolute where that is
@@ -96,6 +97,7 @@ class Search:
     """One (case, method, seed) search with the method's defaults (picklable)."""
 
     budget: int | None = None
+    lean: bool = False  # auto's lean searches (core.optimise.optimise), as through the graph
 
     def __call__(self, item: tuple[int, str, int]) -> dict:
         index, method, seed = item
@@ -105,7 +107,8 @@ class Search:
         began = time.perf_counter()
         result = optimise(raw, space, initial_points(space, method, 8, seed), method=method,
                           max_evaluations=self.budget, seed=seed,
-                          floor=agreement_floor(case.config(), case.cost))
+                          floor=agreement_floor(case.config(), case.cost),
+                          lean=self.lean and method == "auto")
         return {"case": index, "method": method, "seed": seed, "e_n": result.cost * scale,
                 "cost": result.cost, "x": result.x.tolist(), "runs": result.evaluations,
                 "agreement": result.agreement, "warning": result.warning,
@@ -130,7 +133,8 @@ def load_best() -> dict:
     return {c["name"]: c for c in json.loads(BEST_KNOWN.read_text())["cases"]}
 
 
-def run_suite(methods, seeds=SEEDS, workers: int = 1, cases=None, report=print) -> dict:
+def run_suite(methods, seeds=SEEDS, workers: int = 1, cases=None, report=print,
+              lean: bool = False) -> dict:
     best = load_best()
     indices = [k for k, c in enumerate(CASES) if cases is None or c.name in cases]
     missing = [CASES[k].name for k in indices if CASES[k].name not in best]
@@ -139,8 +143,9 @@ def run_suite(methods, seeds=SEEDS, workers: int = 1, cases=None, report=print) 
     items = [(k, m, s) for m in methods for k in indices for s in seeds]
     began = time.perf_counter()
     with RunPool(workers) as pool:
-        results = list(pool.map(Search(), items))
-    summary = {"methods": {}, "results": results, "wall_s": time.perf_counter() - began}
+        results = list(pool.map(Search(lean=lean), items))
+    summary = {"methods": {}, "results": results, "wall_s": time.perf_counter() - began,
+               "lean": lean}
     for method in methods:
         mine = [r for r in results if r["method"] == method]
         failed = sorted({CASES[r["case"]].name for r in mine
@@ -233,6 +238,8 @@ def main(argv=None) -> int:
     parser.add_argument("--case", action="append", help="only this case (its name; repeatable)")
     parser.add_argument("--establish", action="store_true",
                         help="search the best-known optimum of every case; write the table")
+    parser.add_argument("--lean", action="store_true",
+                        help="auto's lean searches (the default through the graph)")
     parser.add_argument("--out", help="write the results as JSON here")
     args = parser.parse_args(argv)
     if args.establish:
@@ -242,7 +249,8 @@ def main(argv=None) -> int:
         print(f"best-known table: {target} ({table['wall_s']:.0f} s)")
         return 0
     methods = [m.strip() for m in args.methods.split(",")]
-    summary = run_suite(methods, tuple(range(1, args.seeds + 1)), args.workers, args.case)
+    summary = run_suite(methods, tuple(range(1, args.seeds + 1)), args.workers, args.case,
+                        lean=args.lean)
     print(f"{len(summary['results'])} searches in {summary['wall_s']:.0f} s")
     if args.out:
         Path(args.out).write_text(json.dumps(summary, indent=1) + "\n")

@@ -294,9 +294,11 @@ class _Budget:
 
 
 def _differential_evolution(budget: _Budget, starts: list[np.ndarray],
-                            seed: int | None) -> bool:
+                            seed: int | None, tol: float = 0.0) -> bool:
     """scipy's DE (best1bin, dithered mutation, immediate updating) in the unit cube; the
-    starts replace the first members of its Latin-hypercube population."""
+    starts replace the first members of its Latin-hypercube population. It stops when the
+    spread of the population's costs is below ``tol`` of their mean (scipy's ``tol``), or
+    ``TOLERANCE`` absolute."""
     n = budget.space.size
     members = DE_POPULATION * n
     from scipy import optimize  # deferred, as cma and optuna below: each method loads only
@@ -307,7 +309,7 @@ def _differential_evolution(budget: _Budget, starts: list[np.ndarray],
         init[k] = budget.space.to_unit(start)
     found = optimize.differential_evolution(
         budget, [(0.0, 1.0)] * n, rng=np.random.default_rng(seed), init=init,
-        maxiter=budget.budget, tol=0.0, atol=TOLERANCE, polish=False)
+        maxiter=budget.budget, tol=tol, atol=TOLERANCE, polish=False)
     return bool(found.success)
 
 
@@ -382,6 +384,9 @@ AGREEMENT_FLOOR_E_N = 1e-6
 AUTO_STOP = AGREEMENT   # auto stops when AUTO_AGREE searches are this close (relative) ...
 AUTO_STOP_FLOOR = 0.1   # ... or this share of ``floor`` close (absolute: 1e-7 of e_n)
 AUTO_GLOBAL_EVERY = 3   # every third search of auto is differential evolution (``_Global``)
+AUTO_DE_TOL = 0.01      # ... which stops once its population's costs are within 1 % of their
+# mean: collapsed into one basin (the optimiser suite: the same 164/170, 6.6 % fewer runs; at
+# 3 %, 163/170)
 # costs from here up are penalties of infeasible runs (core.response.penalised, --require):
 # searches that end there never agree, however close their penalties are
 INFEASIBLE = 1e9
@@ -490,7 +495,8 @@ def simplex_search(f: Callable[[np.ndarray], float], u0: np.ndarray, step: float
 @dataclass(frozen=True)
 class _Global:
     """An independent search of ``auto`` by another method: differential evolution over the
-    unit cube (``_differential_evolution``, seeded, ``runs`` in all, unpolished). Its basins
+    unit cube (``_differential_evolution``, seeded, at most ``runs``, unpolished; it stops
+    early once its population has collapsed, ``AUTO_DE_TOL``). Its basins
     are not Nelder-Mead's, so when Nelder-Mead searches agree on a basin that is not the best,
     it is the search that disagrees (PID J2 0.125 Hz x 5, inverse-PID J3 0.5 Hz x 2)."""
 
@@ -500,7 +506,7 @@ class _Global:
                runs: int) -> StartResult:
         budget = _Budget(evaluate, space, runs)
         try:
-            converged = _differential_evolution(budget, [], self.seed)
+            converged = _differential_evolution(budget, [], self.seed, AUTO_DE_TOL)
         except _Spent:
             converged = False
         x = budget.best_x if budget.best_x is not None else space.from_unit(
