@@ -20,7 +20,8 @@ def test_bench_quick_reports_the_figures(domain):  # minutes on a loaded machine
         assert figures[key] > 0, key
     for key in ("registered", "foreign"):  # an evaluation holds its run, and more
         assert figures[f"evaluation_s_{key}"] > figures[f"evaluation_run_s_{key}"] > 0, key
-    for key in ("realtime_1khz", "realtime_1khz_timer", "realtime_1khz_composed"):
+    for key in ("realtime_1khz", "realtime_1khz_timer", "realtime_1khz_fifo",
+                "realtime_1khz_composed"):
         realtime = figures[key]
         assert 0.0 <= realtime["answered_fraction"] <= 1.0, key
         assert realtime["p99_period_error_ms"] >= 0.0 and realtime["steps"] > 0, key

@@ -3,6 +3,9 @@ plant integrates over the time that actually passed, each missed deadline is cou
 the period statistics reach the status, the CLI and the bag's run record."""
 
 import json
+import os
+import subprocess
+import sys
 import time
 
 import pytest
@@ -51,7 +54,30 @@ def _mcap_records(bag):
         return {record.name: record.metadata for record in make_reader(stream).iter_metadata()}
 
 
-@pytest.mark.parametrize("options", [["--compose"], ["--timing", "timer"]])
+def test_process_priority_moves_every_thread_of_the_process_and_back():
+    """``set_process_priority``: every thread - one started before, one after - runs
+    SCHED_FIFO at the priority, and under normal scheduling again after 0 (a process of its
+    own: the test's stays as it is)."""
+    code = ("import os, threading\n"
+            "from sma_nodes.nodes.base import set_process_priority\n"
+            "stop = threading.Event()\n"
+            "before = threading.Thread(target=stop.wait); before.start()\n"
+            "refused = set_process_priority(7)\n"
+            "after = threading.Thread(target=stop.wait); after.start()\n"
+            "def policies():\n"
+            "    return sorted({(os.sched_getscheduler(int(t)), os.sched_getparam(int(t))"
+            ".sched_priority) for t in os.listdir('/proc/self/task')})\n"
+            "on = policies(); set_process_priority(0); off = policies(); stop.set()\n"
+            "print(refused is None, len(os.listdir('/proc/self/task')), on, off)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    if out.startswith("False"):
+        pytest.skip("SCHED_FIFO refused here (no privilege)")
+    assert f"[({os.SCHED_FIFO}, 7)] [({os.SCHED_OTHER}, 0)]" in out
+
+
+@pytest.mark.parametrize("options", [["--compose"], ["--timing", "timer"],
+                                     ["--priority", "5"]])
 def test_cli_realtime_run_reports_its_period_statistics(domain, tmp_path, options):
     """``sma-rig rig --realtime`` (the nodes on the wall clock, composed or as processes): its
     JSON has the step period, answer latency, missed/late samples and drift, consistent with
@@ -78,6 +104,8 @@ def test_cli_realtime_run_reports_its_period_statistics(domain, tmp_path, option
     assert summary["messages"]["contraction"] == stats["steps"] + 1  # sample 0 and each step
     records = _mcap_records(bag)
     assert json.loads(records["sma_nodes.realtime"]["steps"]) == stats["steps"]
+    if "--priority" in options:  # the plant's and the controller's processes took it
+        assert summary["priority"] == 5 and "refused" not in out.stderr
     assert json.loads(records["sma_nodes.realtime"]["period"]) == stats["period"]
     assert json.loads(records["sma_nodes.run"]["config"])
 

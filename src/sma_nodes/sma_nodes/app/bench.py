@@ -416,18 +416,25 @@ def _cpu_seconds(rig) -> dict[str, float]:
     return times
 
 
+REALTIME_PRIORITY = 20
+
+
 def _realtime_figures(log, seconds: float) -> dict:
     """``seconds`` of a 1 kHz realtime run through the node processes, paced by the plant's
-    timing thread and by an rclpy timer, and the composed rig with the timing thread."""
+    timing thread and by an rclpy timer, the same with ``REALTIME_PRIORITY`` (SCHED_FIFO: the
+    timing thread at it, the plant's and the controller's processes one below; as without
+    where the privilege is missing), and the composed rig with the timing thread."""
     config = RunConfig(Step(seconds), SCALAR.gains, Scheme("fd", dt=1e-3))
     figures = {}
-    for key, timing, compose in (("realtime_1khz", "thread", False),
-                                 ("realtime_1khz_timer", "timer", False),
-                                 ("realtime_1khz_composed", "thread", True)):
+    for key, timing, compose, priority in (
+            ("realtime_1khz", "thread", False, 0), ("realtime_1khz_timer", "timer", False, 0),
+            ("realtime_1khz_fifo", "thread", False, REALTIME_PRIORITY),
+            ("realtime_1khz_composed", "thread", True, 0)):
         with tempfile.TemporaryDirectory() as folder:
             stats = run_realtime(config, Path(folder) / "run", timing=timing,
-                                 compose=compose, timeout=60.0)["realtime"]
+                                 compose=compose, timeout=60.0, priority=priority)["realtime"]
         figures[key] = {"seconds": seconds, "timing": timing, "composed": compose,
+                        "priority": priority,
                         "answered_fraction": stats["answered_fraction"],
                         "p99_period_error_ms": stats["period_error"]["p99_ms"],
                         "max_period_error_ms": stats["period_error"]["max_ms"],

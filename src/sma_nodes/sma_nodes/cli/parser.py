@@ -318,8 +318,10 @@ def build_parser() -> argparse.ArgumentParser:
                           help="what paces the plant: a thread sleeping to absolute deadlines "
                           "(clock_nanosleep) or an rclpy timer")
     realtime.add_argument("--priority", type=int, default=0, metavar="1-99",
-                          help="SCHED_FIFO priority of the plant's timing thread (needs the "
-                          "privilege; default 0: normal scheduling)")
+                          help="SCHED_FIFO priority of the plant's timing thread; with node "
+                          "processes, every other thread of the plant's and the controller's "
+                          "processes at one below (needs the privilege; default 0: normal "
+                          "scheduling)")
     live = rig.add_argument_group("live view (docs/rig.md: Live view)")
     live.add_argument("--live", action="store_true",
                       help="serve the run over the Foxglove WebSocket protocol while it goes "

@@ -47,9 +47,8 @@ def _own(seed: Seed) -> np.random.Generator:
     spawned child (a generator of their own), made without counting the spawn in a given
     ``SeedSequence``, so that the same seed always gives the same sample."""
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    child = np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key,
-                                                          seq.n_children_spawned),
-                                   pool_size=seq.pool_size)
+    key = (*seq.spawn_key, seq.n_children_spawned)
+    child = np.random.SeedSequence(seq.entropy, spawn_key=key, pool_size=seq.pool_size)
     return np.random.Generator(np.random.PCG64(child))
 
 

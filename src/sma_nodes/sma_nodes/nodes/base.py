@@ -141,6 +141,22 @@ def descriptor_of(spec: Spec, read_only: bool | None = None) -> ParameterDescrip
     return descriptor
 
 
+def set_process_priority(priority: int) -> str | None:
+    """Every thread of this process (``/proc/self/task``: the executor's and DDS's as well as
+    the caller's) to SCHED_FIFO at ``priority``, or back to normal scheduling with 0, so that
+    none of them is preempted by the rig's other processes while it holds the GIL or a message
+    (a timing thread at a higher priority still waits for the GIL its executor holds); threads
+    started later inherit it. Returns why it was refused (no privilege, not Linux), or None."""
+    policy, value = (os.SCHED_FIFO, priority) if priority else (os.SCHED_OTHER, 0)
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+                os.sched_setscheduler(int(tid), policy, os.sched_param(value))
+    except (OSError, AttributeError) as error:
+        return str(error)
+    return None
+
+
 def diagnostic_text(value: Any) -> str:
     """A KeyValue's value (a string): numbers as numbers (reals to 6 significant digits),
     booleans as true/false."""
@@ -462,6 +478,21 @@ class RigNode(LifecycleNode):
         return [p.topic_name for p in late]
 
     # -- status and logging
+
+    def declare_process_priority(self) -> None:
+        self.declare("process_priority", 0, "realtime: SCHED_FIFO priority of every thread of "
+                     "this node's process while it works (its executor's and DDS's too; "
+                     "1-99, needs the privilege), 0: normal scheduling; for a node in a "
+                     "process of its own", 0, 99, read_only=True)
+
+    def apply_process_priority(self, working: bool) -> None:
+        """``process_priority`` for the process while working, normal scheduling after."""
+        priority = self.param("process_priority")
+        if priority:
+            refused = set_process_priority(priority if working else 0)
+            if refused:
+                self.warn_once("process_priority", f"SCHED_FIFO priority {priority} for the "
+                               f"process refused ({refused}): normal scheduling")
 
     def warn_once(self, kind: str, message: str) -> None:
         if kind not in self.warned:

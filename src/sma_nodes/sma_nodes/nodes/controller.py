@@ -52,6 +52,7 @@ class ControllerNode(RigNode):
         config.declare_limits(self)
         self.declare("dt", 1e-3, "the run's step, s (realtime: each sample is answered on "
                      "arrival)", 1e-5, 10.0)
+        self.declare_process_priority()
         self.validate(self.current_values())
         self.mode = self.param("mode")
         self.controller: Controller | None = None  # built by configure
@@ -87,8 +88,14 @@ class ControllerNode(RigNode):
         Controller(config.controller_from(values), config.limits_from(values),
                    *model).step(1.0, 0.5, 0)
 
+    def on_activate_node(self) -> None:
+        if self.mode == "realtime":
+            self.apply_process_priority(True)
+
     def on_deactivate_node(self) -> None:
         self.clear()
+        if self.mode == "realtime":
+            self.apply_process_priority(False)
 
     def on_cleanup_node(self) -> None:
         self.clear()

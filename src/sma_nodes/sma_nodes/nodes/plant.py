@@ -62,6 +62,7 @@ class PlantNode(RigNode):
         self.declare("priority", 0, "realtime, timing thread: SCHED_FIFO priority of the "
                      "timing thread (1-99; needs the privilege), 0: normal scheduling",
                      0, 99, read_only=True)
+        self.declare_process_priority()
         self.declare("timeout", 10.0, "lockstep: seconds to wait for the controller's current "
                      "before the run fails", *config.PEER_TIMEOUT_S)
         self.validate(self.current_values())
@@ -197,6 +198,7 @@ class PlantNode(RigNode):
         self.thread = None
         if self.stats is not None and self.mode == "realtime":
             self.summary = self.stats.summary()
+            self.apply_process_priority(False)
         self.set_state(state, detail, run=self.run_id, **extra)
 
     def publish_status(self, **extra) -> None:
@@ -334,6 +336,7 @@ class PlantNode(RigNode):
         self.period_ns = round(self.param("dt") * 1e9)
         self.end_ns = self.reference.duration_ns
         self.stats, self.summary = PeriodStats(self.period_ns), None
+        self.apply_process_priority(True)  # before the timing thread: it inherits it
         self.k = 0
         self.answer_due = False
         self.set_state("running", f"run {self.run_id}", run=self.run_id,

@@ -40,6 +40,8 @@ class ComposedRig(Rig):
     """A ``Rig`` whose nodes are components of this process, all spun by the client's one
     executor (``executor``: ``events`` or ``single``)."""
 
+    composed = True  # the nodes share this process: its priority is the caller's
+
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, startup_timeout: float = 60.0,
                  mode: str = "lockstep", timing: str = "thread", priority: int = 0,

@@ -85,6 +85,8 @@ class Rig:
     client_executor = "events"  # what the in-process client and recorder spin
     live: LiveView | None = None  # the live view, if the rig serves one (``__init__``)
 
+    composed = False  # the nodes are processes of their own (``ComposedRig``: this one)
+
     def __init__(self, config: RunConfig, executor: str = "events", timeout: float = 10.0,
                  namespace: str | None = None, log_dir: Path | None = None,
                  spawn: bool = True, startup_timeout: float = 60.0,
@@ -151,6 +153,13 @@ class Rig:
                     parameters["controller"] = controller[1]
                 if mode == "realtime":
                     parameters["plant"].update(timing=timing, priority=priority)
+                    if priority and not self.composed:
+                        # node processes: every thread of the plant's and the PID
+                        # controller's just below the timing thread (benchmarks: 97.6 % ->
+                        # 99.1-99.4 % answered at 1 kHz)
+                        parameters["plant"]["process_priority"] = max(1, priority - 1)
+                        if controller is None:
+                            parameters["controller"]["process_priority"] = max(1, priority - 1)
                 if live is not None:  # first: a port that is taken fails before any node starts
                     self.live = LiveView(**live)
                 if spawn:
