@@ -2,11 +2,14 @@
 plant integrates over the time that actually passed, each missed deadline is counted once, and
 the period statistics reach the status, the CLI and the bag's run record."""
 
+import contextlib
 import json
 import os
 import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 
 import pytest
 from commands import one_line_error, sma_rig
@@ -116,3 +119,53 @@ def test_cli_realtime_refuses_bad_options(tmp_path):
     one_line_error(sma_rig("rig", "--realtime", "--attach", "/rig1", "--bag",
                            str(tmp_path / "y"), ok=False), "--attach")
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def _policies(pid: int) -> set[tuple[int, int]]:
+    """(policy, priority) of every thread of process ``pid``."""
+    found = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+            found.add((os.sched_getscheduler(int(tid)),
+                       os.sched_getparam(int(tid)).sched_priority))
+    return found
+
+
+def test_a_prioritised_rig_runs_its_plant_and_controller_processes_fifo(domain, tmp_path):
+    """``priority=5`` with node processes: the controller's process is SCHED_FIFO at 4 in
+    every thread while active, the plant's during the run only (normal again after it), both
+    send through Fast DDS's asynchronous thread; the reference stays as it was."""
+    from sma_nodes.core import Gains, RunConfig, Scheme, Step
+    from sma_nodes.ros.rig import Rig
+
+    probe = subprocess.run([sys.executable, "-c", "from sma_nodes.nodes.base import "
+                            "set_process_priority as s; print(s(1) is None)"],
+                           capture_output=True, text=True, check=True).stdout
+    if "True" not in probe:
+        pytest.skip("SCHED_FIFO refused here (no privilege)")
+    config = RunConfig(Step(0.5), Gains(7.9383, 4.4434, 2.0528), Scheme("fd", dt=1e-3))
+    with Rig(config, mode="realtime", priority=5, timeout=30.0) as rig:
+        pids = {name: process.pid for name, process in rig.processes.items()}
+        environ = {name: Path(f"/proc/{pid}/environ").read_bytes() for name, pid in pids.items()}
+        seen, done = set(), threading.Event()
+
+        def watch():  # the plant's threads while the run goes
+            while not done.is_set():
+                seen.update(_policies(pids["plant"]))
+                done.wait(0.01)
+
+        watcher = threading.Thread(target=watch)
+        watcher.start()
+        try:
+            stats = rig.run_realtime(bag=tmp_path / "run")["realtime"]
+        finally:
+            done.set()
+            watcher.join()
+        assert (os.SCHED_FIFO, 4) in seen and (os.SCHED_FIFO, 5) in seen  # the timing thread
+        assert _policies(pids["controller"]) == {(os.SCHED_FIFO, 4)}  # active: answering
+        assert _policies(pids["plant"]) == {(os.SCHED_OTHER, 0)}  # back after the run
+        assert _policies(pids["reference"]) == {(os.SCHED_OTHER, 0)}
+    assert stats["steps"] > 0
+    for name in ("plant", "controller"):
+        assert b"RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS" in environ[name], name
+    assert b"RMW_FASTRTPS_PUBLICATION_MODE" not in environ["reference"]

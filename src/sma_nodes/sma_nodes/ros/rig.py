@@ -65,6 +65,7 @@ from sma_nodes.nodes.config import MODES, PEER_TIMEOUT_S, node_parameters
 from sma_nodes.nodes.recorder import RecorderNode
 
 NODES = ("plant", "controller", "reference")
+PUBLICATION_MODE = "RMW_FASTRTPS_PUBLICATION_MODE"  # rmw_fastrtps: publish sends, or queues
 _counter = itertools.count()
 
 
@@ -136,6 +137,7 @@ class Rig:
         self.log_dir = (Path(tempfile.mkdtemp(prefix="sma_rig_logs_")) if self.own_log_dir
                         else Path(log_dir) if log_dir else None)
         self.processes: dict[str, subprocess.Popen] = {}
+        self.node_env: dict[str, dict] = {}  # a node process's environment, where not ours
         self.controller = controller
         # the nodes stop when this process ends, however it ends (kill -9 included)
         self.lifeline = lifetime.Lifeline() if spawn else None
@@ -154,12 +156,7 @@ class Rig:
                 if mode == "realtime":
                     parameters["plant"].update(timing=timing, priority=priority)
                     if priority and not self.composed:
-                        # node processes: every thread of the plant's and the PID
-                        # controller's just below the timing thread (benchmarks: 97.6 % ->
-                        # 99.1-99.4 % answered at 1 kHz)
-                        parameters["plant"]["process_priority"] = max(1, priority - 1)
-                        if controller is None:
-                            parameters["controller"]["process_priority"] = max(1, priority - 1)
+                        self.prioritise(parameters, priority, controller is None)
                 if live is not None:  # first: a port that is taken fails before any node starts
                     self.live = LiveView(**live)
                 if spawn:
@@ -180,6 +177,17 @@ class Rig:
             self._spawn(name, {**parameters[name], "executor": executor, "autostart": False},
                         module)
 
+    def prioritise(self, parameters: dict[str, dict], priority: int, pid: bool) -> None:
+        """Realtime node processes at ``priority``: every thread of the plant's (and the PID
+        controller's, ``pid``) process just below the plant's timing thread, and their
+        messages sent by Fast DDS's own thread (which inherits it) rather than inside
+        ``publish`` (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` unless set): at 1 kHz,
+        97-98 % -> 99.75-99.98 % of the samples answered in time (benchmarks/README.md)."""
+        mode = os.environ.get(PUBLICATION_MODE, "ASYNCHRONOUS")
+        for name in ("plant", "controller") if pid else ("plant",):
+            parameters[name]["process_priority"] = max(1, priority - 1)
+            self.node_env[name] = {**os.environ, PUBLICATION_MODE: mode}
+
     def _spawn(self, name: str, parameters: dict, module: str | None = None) -> None:
         command = [sys.executable, "-m", "sma_nodes", module or name, "--ros-args",
                    "-r", f"__ns:={self.namespace}", "-r", f"{topics.CLOCK}:={self.clock_topic}",
@@ -193,7 +201,7 @@ class Rig:
             # nodes after finishing the bag, not the nodes first
             self.processes[name] = subprocess.Popen(
                 command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                start_new_session=True, **self.lifeline.child_options())
+                start_new_session=True, **self.lifeline.child_options(self.node_env.get(name)))
 
     def make_client(self) -> RigClient:
         """The in-process node that drives this rig's runs."""
