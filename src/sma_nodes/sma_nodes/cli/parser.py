@@ -320,8 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     realtime.add_argument("--priority", type=int, default=0, metavar="1-99",
                           help="SCHED_FIFO priority of the plant's timing thread; with node "
                           "processes, every other thread of the plant's and the controller's "
-                          "processes at one below (needs the privilege; default 0: normal "
-                          "scheduling)")
+                          "processes at one below (at least 1), with Fast DDS's asynchronous "
+                          "publication (needs the privilege; default 0: normal scheduling)")
     live = rig.add_argument_group("live view (docs/rig.md: Live view)")
     live.add_argument("--live", action="store_true",
                       help="serve the run over the Foxglove WebSocket protocol while it goes "

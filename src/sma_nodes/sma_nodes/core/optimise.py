@@ -320,7 +320,7 @@ def _cma(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
     polish takes over from there). The local run is what finds the bottom of Table 6.3's
     0.125 Hz valley (Kp:Ki:Kd ~ 1.2:1:1, e_n falling slowly as the gains grow), which the runs
     from the centre never reach and a Nelder-Mead polish from the start stops short of."""
-    import cma  # deferred: see qmc above
+    import cma  # deferred: see _differential_evolution
 
     n = budget.space.size
     units = [budget.space.to_unit(s) for s in starts]
@@ -349,7 +349,7 @@ def _cma(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
 def _tpe(budget: _Budget, starts: list[np.ndarray], seed: int | None) -> bool:
     """Optuna's TPE sampler (multivariate, seeded) over the unit cube, the starts as its first
     trials."""
-    import optuna  # deferred: see qmc above
+    import optuna  # deferred: see _differential_evolution
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     names = [f"u{k}" for k in range(budget.space.size)]
@@ -395,7 +395,7 @@ AUTO_FTOL = 1e-6        # ... and spread of its costs (relative) at convergence
 AUTO_POLISH = 600       # at most this many runs polish the best search's point (``polish``)
 # ``lean`` auto, where a run is expensive (through the graph, on hardware): searches of at
 # most 100 runs and a polish of 50 (the optimiser suite: 158/170 within 1 % in a median of
-# 450 runs, against 164/170 in 1,928; Optuna's TPE in the same shape: docs/optimisation.md)
+# 450 runs, against 164/170 in 1,803; Optuna's TPE in the same shape: docs/optimisation.md)
 AUTO_LEAN_RUNS = 100
 AUTO_LEAN_POLISH = 50
 
@@ -585,10 +585,11 @@ def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     ran out first. Then the best point is polished in the gains.
 
     Each search has the same share of runs and is the same whenever it runs, so over a
-    ``pool`` the next searches run side by side ahead of the verdict (as many as the pool has
-    workers), and those after the one that reached agreement are dropped: the result does
-    not depend on the pool. Stopping at the first agreeing search, not at the end of a round
-    of four, saved 16 % of the optimiser suite's runs with the same results (docs)."""
+    ``pool`` the next searches run side by side ahead of the verdict (the first
+    ``AUTO_AGREE`` together, then as many as the pool has workers), and those after the one
+    that reached agreement are dropped: the result does not depend on the pool. Stopping at
+    the first agreeing search, not at the end of a round of four, saved 16 % of the
+    optimiser suite's runs with the same results (docs)."""
     task = _AutoSearch(evaluate, space)
     costs: list[float] = []
     best: StartResult | None = None
@@ -614,6 +615,7 @@ def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
         mapped = (pool.map(task, [(item, share) for item in batch]) if pool and ahead > 1
                   else map(task, [(item, share) for item in batch]))
         if numbers != sorted(numbers):  # the first batch: counted in the searches' order
+            # (so reported only when the longest of them, differential evolution, is done)
             mapped = [result for _, result in sorted(zip(numbers, mapped), key=lambda p: p[0])]
         for result in mapped:
             if costs and spent + share > rounds:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-Seed = "int | np.random.SeedSequence | None"
+Seed = int | np.random.SeedSequence | None
 
 SOBOL_BITS = 30  # scipy's default: points are multiples of 2**-30
 # Joe and Kuo's direction numbers (new-joe-kuo-6.21201, search criterion D(6), the set scipy
@@ -40,6 +40,15 @@ SOBOL_DIRECTIONS = (
     (6, 13, (1, 1, 1, 15, 21, 21)), (6, 16, (1, 3, 1, 13, 27, 49)),
 )
 SOBOL_MAX_SIZE = len(SOBOL_DIRECTIONS) + 1
+
+
+def _copy(seed: Seed) -> Seed:
+    """``seed`` itself, or a copy of a ``SeedSequence`` (scipy counts a spawn in it)."""
+    if not isinstance(seed, np.random.SeedSequence):
+        return seed
+    return np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key,
+                                  pool_size=seed.pool_size,
+                                  n_children_spawned=seed.n_children_spawned)
 
 
 def _own(seed: Seed) -> np.random.Generator:
@@ -82,7 +91,8 @@ def sobol(count: int, size: int, seed: Seed) -> np.ndarray:
     if size > SOBOL_MAX_SIZE:
         from scipy.stats import qmc  # beyond the table
 
-        return qmc.Sobol(d=size, scramble=True, rng=np.random.default_rng(seed)).random(count)
+        return qmc.Sobol(d=size, scramble=True, rng=np.random.default_rng(_copy(seed))).random(
+            count)
     rng = _own(seed)
     weights = np.int64(1) << np.arange(SOBOL_BITS)
     shift = rng.integers(2, size=(size, SOBOL_BITS), dtype=np.uint32).astype(np.int64) @ weights

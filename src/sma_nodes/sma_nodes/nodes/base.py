@@ -27,6 +27,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -155,6 +156,24 @@ def set_process_priority(priority: int) -> str | None:
     except (OSError, AttributeError) as error:
         return str(error)
     return None
+
+
+def fifo_allowed(priority: int) -> bool:
+    """Whether this process may run a thread SCHED_FIFO at ``priority`` (tried on a thread of
+    its own that ends at once: nothing of the caller's changes)."""
+    allowed: list[bool] = []
+    thread = threading.Thread(target=lambda: allowed.append(_try_fifo(priority)))
+    thread.start()
+    thread.join()
+    return bool(allowed and allowed[0])
+
+
+def _try_fifo(priority: int) -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError):
+        return False
+    return True
 
 
 def diagnostic_text(value: Any) -> str:

@@ -56,6 +56,7 @@ from sma_nodes.nodes.base import (
     EXECUTORS,
     STATUS_QOS,
     discovery_profile,
+    fifo_allowed,
     make_executor,
     reads_of,
     rig_subscriptions,
@@ -182,11 +183,15 @@ class Rig:
         controller's, ``pid``) process just below the plant's timing thread, and their
         messages sent by Fast DDS's own thread (which inherits it) rather than inside
         ``publish`` (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` unless set): at 1 kHz,
-        97-98 % -> 99.75-99.98 % of the samples answered in time (benchmarks/README.md)."""
-        mode = os.environ.get(PUBLICATION_MODE, "ASYNCHRONOUS")
+        97-98.5 % -> 99.3-99.98 % of the samples answered in time (benchmarks/README.md).
+        Where SCHED_FIFO is refused the publication mode stays (asynchronous alone is worse:
+        87-91 %); the nodes then warn in their logs."""
+        fifo = fifo_allowed(priority)
         for name in ("plant", "controller") if pid else ("plant",):
             parameters[name]["process_priority"] = max(1, priority - 1)
-            self.node_env[name] = {**os.environ, PUBLICATION_MODE: mode}
+            if fifo:
+                self.node_env[name] = {**os.environ, PUBLICATION_MODE: os.environ.get(
+                    PUBLICATION_MODE, "ASYNCHRONOUS")}
 
     def _spawn(self, name: str, parameters: dict, module: str | None = None) -> None:
         command = [sys.executable, "-m", "sma_nodes", module or name, "--ros-args",
