@@ -22,7 +22,7 @@ for _ in range(args.repeats):
     runs.append({"load_average_1min": load, **figures})
 summary = {}
 for key in ("realtime_1khz", "realtime_1khz_timer", "realtime_1khz_fifo",
-                "realtime_1khz_composed"):
+            "realtime_1khz_composed"):
     answered = [run[key]["answered_fraction"] or 0.0 for run in runs]
     error = [run[key]["p99_period_error_ms"] for run in runs]
     summary[key] = {"answered_fraction_best": max(answered), "answered_fraction_worst":

@@ -608,14 +608,15 @@ def _auto(evaluate: Callable[[np.ndarray], float], space: SearchSpace,
     index = 0  # searches launched
     agreed = False
     while not agreed:
-        numbers = (order + list(range(first, ahead)) if index == 0 and first
+        together = index == 0 and first  # the first batch
+        numbers = (order + list(range(first, ahead)) if together
                    else list(range(index, index + ahead)))
         batch = [_search_item(n, given, seed) for n in numbers]
         index += len(batch)
         mapped = (pool.map(task, [(item, share) for item in batch]) if pool and ahead > 1
                   else map(task, [(item, share) for item in batch]))
-        if numbers != sorted(numbers):  # the first batch: counted in the searches' order
-            # (so reported only when the longest of them, differential evolution, is done)
+        if together:  # counted in the searches' order (so reported only when the longest
+            # of them, differential evolution, is done)
             mapped = [result for _, result in sorted(zip(numbers, mapped), key=lambda p: p[0])]
         for result in mapped:
             if costs and spent + share > rounds:

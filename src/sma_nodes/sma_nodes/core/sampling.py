@@ -55,10 +55,7 @@ def _own(seed: Seed) -> np.random.Generator:
     """The generator scipy's samplers draw from: ``np.random.default_rng(seed)``'s first
     spawned child (a generator of their own), made without counting the spawn in a given
     ``SeedSequence``, so that the same seed always gives the same sample."""
-    seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    key = (*seq.spawn_key, seq.n_children_spawned)
-    child = np.random.SeedSequence(seq.entropy, spawn_key=key, pool_size=seq.pool_size)
-    return np.random.Generator(np.random.PCG64(child))
+    return np.random.default_rng(_copy(seed)).spawn(1)[0]
 
 
 def _directions(size: int) -> np.ndarray:

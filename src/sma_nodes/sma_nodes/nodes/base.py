@@ -148,11 +148,25 @@ def set_process_priority(priority: int) -> str | None:
     none of them is preempted by the rig's other processes while it holds the GIL or a message
     (a timing thread at a higher priority still waits for the GIL its executor holds); threads
     started later inherit it. Returns why it was refused (no privilege, not Linux), or None."""
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError as error:
+        return str(error)
+    for tid in tids:
+        refused = set_thread_priority(priority, int(tid))
+        if refused:
+            return refused
+    return None
+
+
+def set_thread_priority(priority: int, tid: int = 0) -> str | None:
+    """Thread ``tid`` (0: the calling one) to SCHED_FIFO at ``priority``, or back to normal
+    scheduling with 0; returns why it was refused, or None (a thread that just ended: None)."""
     policy, value = (os.SCHED_FIFO, priority) if priority else (os.SCHED_OTHER, 0)
     try:
-        for tid in os.listdir("/proc/self/task"):
-            with contextlib.suppress(ProcessLookupError):  # a thread that just ended
-                os.sched_setscheduler(int(tid), policy, os.sched_param(value))
+        os.sched_setscheduler(tid, policy, os.sched_param(value))
+    except ProcessLookupError:
+        return None
     except (OSError, AttributeError) as error:
         return str(error)
     return None
@@ -161,19 +175,11 @@ def set_process_priority(priority: int) -> str | None:
 def fifo_allowed(priority: int) -> bool:
     """Whether this process may run a thread SCHED_FIFO at ``priority`` (tried on a thread of
     its own that ends at once: nothing of the caller's changes)."""
-    allowed: list[bool] = []
-    thread = threading.Thread(target=lambda: allowed.append(_try_fifo(priority)))
+    refused: list[str | None] = []
+    thread = threading.Thread(target=lambda: refused.append(set_thread_priority(priority)))
     thread.start()
     thread.join()
-    return bool(allowed and allowed[0])
-
-
-def _try_fifo(priority: int) -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError):
-        return False
-    return True
+    return refused == [None]
 
 
 def diagnostic_text(value: Any) -> str:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import threading
 import time
 
@@ -40,7 +39,7 @@ from sma_nodes.core.bench import Bench
 from sma_nodes.core.timing import TIMINGS, PeriodStats, sleep_until
 from sma_nodes.errors import ParameterError
 from sma_nodes.nodes import config
-from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run
+from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run, set_thread_priority
 
 
 class PlantNode(RigNode):
@@ -354,12 +353,10 @@ class PlantNode(RigNode):
 
     def timing_thread(self) -> None:
         priority = self.param("priority")
-        if priority:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            except (OSError, AttributeError) as error:
-                self.warn_once("priority", f"SCHED_FIFO priority {priority} refused "
-                               f"({error}): normal scheduling")
+        refused = set_thread_priority(priority) if priority else None
+        if refused:
+            self.warn_once("priority", f"SCHED_FIFO priority {priority} refused ({refused}): "
+                           "normal scheduling")
         while not self.halt.is_set() and self.state == "running":
             sleep_until(self.stats.deadline(self.k + 1))
             if self.halt.is_set():
