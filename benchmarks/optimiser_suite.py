@@ -133,8 +133,46 @@ def load_best() -> dict:
     return {c["name"]: c for c in json.loads(BEST_KNOWN.read_text())["cases"]}
 
 
+def score(results: list[dict], methods, indices, best: dict, report=print) -> dict:
+    """Per method against the best-known table: configurations where every seed passed, the
+    worst excess, the runs; printed as the suite's table."""
+    table = {}
+    for method in methods:
+        mine = [r for r in results if r["method"] == method]
+        failed = sorted({CASES[r["case"]].name for r in mine
+                         if not passes(r["e_n"], best[CASES[r["case"]].name]["e_n"])})
+        def known(r: dict) -> float:
+            return best[CASES[r["case"]].name]["e_n"]
+
+        # the excess only where the best known is above the absolute tolerance (of an
+        # optimum of ~0, 1e-33 against 1e-9 is no excess worth a ratio): there the worst e_n
+        relative = [r for r in mine if known(r) > ABSOLUTE] or mine
+        near_zero = [r["e_n"] for r in mine if known(r) <= ABSOLUTE]
+        worst = max(relative, key=lambda r: excess(r["e_n"], known(r)))
+        table[method] = {
+            "within": len(indices) - len(failed), "configurations": len(indices),
+            "searches_within": sum(passes(r["e_n"], known(r)) for r in mine),
+            "searches": len(mine),
+            "worst_excess": excess(worst["e_n"], known(worst)),
+            "worst": f"{CASES[worst['case']].name} seed {worst['seed']}",
+            "worst_e_n_near_zero": max(near_zero) if near_zero else None,
+            "median_runs": float(np.median([r["runs"] for r in mine])),
+            "max_runs": int(max(r["runs"] for r in mine)),
+            "warnings": sum(r["warning"] is not None for r in mine),
+            "failed": failed}
+    report(f"{'method':24s}{'configs':>9s}{'searches':>10s}{'worst excess':>14s}"
+           f"{'e_n at ~0':>11s}{'median runs':>13s}{'max runs':>10s}  worst at")
+    for method, m in table.items():
+        zero = m["worst_e_n_near_zero"]
+        report(f"{method:24s}{m['within']:>4d}/{m['configurations']:<4d}"
+               f"{m['searches_within']:>5d}/{m['searches']:<4d}{100 * m['worst_excess']:>13.2f}%"
+               f"{(f'{zero:.1g}' if zero is not None else '-'):>11s}"
+               f"{m['median_runs']:>13.0f}{m['max_runs']:>10d}  {m['worst']}")
+    return table
+
+
 def run_suite(methods, seeds=SEEDS, workers: int = 1, cases=None, report=print,
-              lean: bool = False) -> dict:
+              lean: bool = False, budget: int | None = None) -> dict:
     best = load_best()
     indices = [k for k, c in enumerate(CASES) if cases is None or c.name in cases]
     missing = [CASES[k].name for k in indices if CASES[k].name not in best]
@@ -143,28 +181,10 @@ def run_suite(methods, seeds=SEEDS, workers: int = 1, cases=None, report=print,
     items = [(k, m, s) for m in methods for k in indices for s in seeds]
     began = time.perf_counter()
     with RunPool(workers) as pool:
-        results = list(pool.map(Search(lean=lean), items))
+        results = list(pool.map(Search(budget, lean=lean), items))
     summary = {"methods": {}, "results": results, "wall_s": time.perf_counter() - began,
-               "lean": lean}
-    for method in methods:
-        mine = [r for r in results if r["method"] == method]
-        failed = sorted({CASES[r["case"]].name for r in mine
-                         if not passes(r["e_n"], best[CASES[r["case"]].name]["e_n"])})
-        worst = max(mine, key=lambda r: excess(r["e_n"], best[CASES[r["case"]].name]["e_n"]))
-        summary["methods"][method] = {
-            "within": len(indices) - len(failed), "configurations": len(indices),
-            "worst_excess": excess(worst["e_n"], best[CASES[worst["case"]].name]["e_n"]),
-            "worst": f"{CASES[worst['case']].name} seed {worst['seed']}",
-            "median_runs": float(np.median([r["runs"] for r in mine])),
-            "max_runs": int(max(r["runs"] for r in mine)),
-            "warnings": sum(r["warning"] is not None for r in mine),
-            "failed": failed}
-    report(f"{'method':24s}{'within 1 %':>12s}{'worst excess':>14s}{'median runs':>13s}"
-           f"{'max runs':>10s}  worst at")
-    for method, m in summary["methods"].items():
-        report(f"{method:24s}{m['within']:>6d}/{m['configurations']:<5d}"
-               f"{100 * m['worst_excess']:>13.2f}%{m['median_runs']:>13.0f}{m['max_runs']:>10d}"
-               f"  {m['worst']}")
+               "lean": lean, "budget": budget}
+    summary["methods"] = score(results, methods, indices, best, report)
     return summary
 
 
@@ -229,6 +249,56 @@ def _polish_best(item) -> dict:
             "best_per_method": per_method, "polish_gain": float(top["cost"] - cost)}
 
 
+TIGHTENED = " Tightened by the suite's own searches ("
+
+
+def tighten(files, workers: int = 1, report=print) -> dict:
+    """The best-known table made stricter by searches already run (the suite's results in
+    ``files``, every method and seed): where one of them found a lower cost than the table's,
+    it is polished (``core.optimise.polish``, 2,000 runs) and becomes the entry. The table
+    must never be beaten by a search we have run: a best known that is not the best makes
+    the suite pass where the optimiser does not."""
+    table = json.loads(BEST_KNOWN.read_text())
+    names = [c.name for c in CASES]
+    found: dict[int, list[dict]] = {}
+    for file in files:
+        for r in json.loads(Path(file).read_text())["results"]:
+            found.setdefault(r["case"], []).append({**r, "source": Path(file).name})
+    items = []
+    for k, entry in enumerate(table["cases"]):
+        index = names.index(entry["name"])
+        lower = [r for r in found.get(index, []) if r["cost"] < entry["raw_cost"]]
+        if lower:
+            items.append((k, index, min(lower, key=lambda r: r["cost"])))
+    with RunPool(workers) as pool:
+        polished = list(pool.map(_polish_found, [(index, top) for _, index, top in items]))
+    for (k, _, top), (x, cost) in zip(items, polished):
+        entry = table["cases"][k]
+        scale = top["e_n"] / top["cost"]
+        report(f"  {entry['name']:32s} e_n {entry['e_n']:.8g} -> {cost * scale:.8g} "
+               f"({top['method']} {top['seed']}, {top['source']})")
+        entry.update({"e_n": float(cost * scale), "raw_cost": float(cost),
+                      "x": [float(v) for v in x],
+                      "found_by": [f"{top['method']} {top['seed']} ({top['source']})"],
+                      "polish_gain": float(top["cost"] - cost)})
+    how, _, before = table["how"].partition(TIGHTENED)
+    sources = sorted({Path(f).name for f in files}
+                     | set(filter(None, before.split(")")[0].split(", "))))
+    table["how"] = (how + TIGHTENED + ", ".join(sources) + "): where one found a lower cost, "
+                    "it was polished the same way and replaced the entry.")
+    return table
+
+
+def _polish_found(item) -> tuple[list[float], float]:
+    index, top = item
+    case = CASES[index]
+    raw, _ = case.objective()
+    polished = polish(raw, case.config().space(), np.array(top["x"]), top["cost"], 2000)
+    if polished.cost < top["cost"]:
+        return polished.x.tolist(), polished.cost
+    return top["x"], top["cost"]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--methods", default="auto",
@@ -238,8 +308,16 @@ def main(argv=None) -> int:
     parser.add_argument("--case", action="append", help="only this case (its name; repeatable)")
     parser.add_argument("--establish", action="store_true",
                         help="search the best-known optimum of every case; write the table")
+    parser.add_argument("--tighten", nargs="+", metavar="RESULTS",
+                        help="make the best-known table stricter with these results (JSON "
+                        "of earlier suite runs); rewrite it")
     parser.add_argument("--lean", action="store_true",
                         help="auto's lean searches (the default through the graph)")
+    parser.add_argument("--budget", type=int,
+                        help="runs of each search (default: each method's own)")
+    parser.add_argument("--score", metavar="RESULTS",
+                        help="no search: the table of these results (JSON of an earlier run) "
+                        "against today's best-known table")
     parser.add_argument("--out", help="write the results as JSON here")
     args = parser.parse_args(argv)
     if args.establish:
@@ -248,9 +326,20 @@ def main(argv=None) -> int:
         target.write_text(json.dumps(table, indent=1) + "\n")
         print(f"best-known table: {target} ({table['wall_s']:.0f} s)")
         return 0
+    if args.tighten:
+        table = tighten(args.tighten, args.workers)
+        BEST_KNOWN.write_text(json.dumps(table, indent=1) + "\n")
+        print(f"best-known table: {BEST_KNOWN}")
+        return 0
+    if args.score:
+        results = json.loads(Path(args.score).read_text())["results"]
+        methods = list(dict.fromkeys(r["method"] for r in results))
+        indices = sorted({r["case"] for r in results})
+        table = score(results, methods, indices, load_best())
+        return 0 if not table[methods[0]]["failed"] else 1
     methods = [m.strip() for m in args.methods.split(",")]
     summary = run_suite(methods, tuple(range(1, args.seeds + 1)), args.workers, args.case,
-                        lean=args.lean)
+                        lean=args.lean, budget=args.budget)
     print(f"{len(summary['results'])} searches in {summary['wall_s']:.0f} s")
     if args.out:
         Path(args.out).write_text(json.dumps(summary, indent=1) + "\n")
