@@ -32,6 +32,53 @@ def test_composed_runs_equal_the_core_and_take_new_gains(domain, tmp_path):
                                                                          rel=1e-12)
 
 
+def _messages(bag) -> dict[str, list[tuple[int, bytes]]]:
+    """Per topic (the namespace dropped), every message's log time and bytes, as ``rosbags``
+    (not our reader) reads them."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        out: dict[str, list[tuple[int, bytes]]] = {}
+        for connection, t_ns, raw in reader.messages():
+            topic = "/".join(connection.topic.split("/")[2:]) or connection.topic
+            out.setdefault(topic, []).append((t_ns, bytes(raw)))
+    return out
+
+
+def test_the_composed_recorder_takes_in_process_what_the_process_rig_records(domain,
+                                                                           tmp_path):
+    """The composed rig's recorder takes the components' messages in process (no DDS reader,
+    ``RigNode.tap``): its bag holds, topic by topic, the very messages (log time and bytes)
+    that a process rig's recorder receives through DDS; and the components still publish
+    every topic for other readers (a plain rclpy subscription counts them)."""
+    import rclpy
+    from std_msgs.msg import Float64
+
+    from sma_nodes.nodes.base import DATA_QOS, rig_subscriptions
+
+    with ComposedRig(CONFIG) as rig:
+        outside = rclpy.create_node("outside", namespace=rig.namespace, context=rig.context)
+        seen = []
+        reader = outside.create_subscription(Float64, "wire/temperature", seen.append,
+                                             DATA_QOS)
+        rig.client.executor.add_node(outside)
+        writer = next(p for p in rig.components["plant"].publishers
+                      if p.topic_name == reader.topic_name)
+        rig.client.spin(lambda: writer.get_subscription_count() >= 1
+                        and reader.get_publisher_count() >= 1, "the outside reader", 30.0)
+        result = rig.run(bag=tmp_path / "composed")
+        assert rig.client.recorder.in_process and rig_subscriptions(rig.client.recorder) == []
+        rig.client.spin(lambda: len(seen) == result.steps + 1, "the outside reader", 30.0)
+        rig.client.executor.remove_node(outside)
+        outside.destroy_node()
+    run_graph(CONFIG, bag=tmp_path / "processes")
+    composed, processes = _messages(tmp_path / "composed"), _messages(tmp_path / "processes")
+    assert set(composed) == set(processes) and len(composed) == 8
+    for topic, messages in processes.items():
+        assert composed[topic] == messages, topic
+    assert len(composed["clock"]) == result.steps + 1
+
+
 def test_composed_step_reference_with_rk4(domain):
     config = RunConfig(Step(2.0), Gains(4.5228, 0.094519, 0.0013198), Scheme("rk4"))
     assert_same_run(run_graph(config, compose=True), config)

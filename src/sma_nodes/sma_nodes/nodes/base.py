@@ -252,6 +252,7 @@ class RigNode(LifecycleNode):
         self.stopping: rclpy.task.Future | None = None  # completed by SIGINT/SIGTERM (_main)
         self.last_endpoints: dict | None = None  # the endpoints of the last status
         self.held_back = 0  # data writes held back by a subscriber a whole history behind
+        self.taps: dict[Any, list[Callable[[bytes], None]]] = {}  # publisher -> readers here
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      DIAGNOSTICS_QOS)
@@ -466,6 +467,8 @@ class RigNode(LifecycleNode):
         while True:
             try:
                 publisher.publish(payload)
+                for reader in self.taps.get(publisher, ()):
+                    reader(payload)
                 return
             except RuntimeError:
                 if not self.context.ok():
@@ -480,6 +483,25 @@ class RigNode(LifecycleNode):
             if time.monotonic() - held > HOLD_BACK_S:
                 raise SmaError(f"{publisher.topic_name}: no sample could be sent for "
                                f"{HOLD_BACK_S:.0f} s: a subscriber takes none")
+
+    def tap(self, topic: str, reader: Callable[[bytes], None] | None) -> bool:
+        """Hand every payload this node publishes on ``topic`` (a resolved name) to ``reader``
+        too, a callable in this process, right after it is published (None: no longer).
+
+        The in-process delivery of a component container (rclcpp's intra-process
+        communication, which rclpy lacks): the composed rig's recorder takes the components'
+        messages this way, the very bytes each publishes, in the order they are published,
+        without a DDS round and an executor callback per message. The topic is still
+        published for everyone else. Returns whether this node publishes ``topic``."""
+        found = False
+        for publisher in self.publishers:
+            if publisher.topic_name == topic:
+                found = True
+                if reader is None:
+                    self.taps.pop(publisher, None)
+                else:
+                    self.taps.setdefault(publisher, []).append(reader)
+        return found
 
     def deliver(self, timeout_s: float = DELIVER_S) -> list[str]:
         """Wait until every matched reliable subscriber has acknowledged all that each

@@ -34,6 +34,7 @@ import json
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -57,7 +58,7 @@ MESSAGE_TYPES = {topics.CLOCK: Clock, **dict.fromkeys(topics.SIGNALS, Float64),
 
 class RecorderNode(RigNode):
     def __init__(self, path: str | None = None, run_config: dict | None = None,
-                 keep: bool = False, **kwargs) -> None:
+                 keep: bool = False, in_process: bool = False, **kwargs) -> None:
         self.destroyed = False
         super().__init__("recorder", **kwargs)
         self.declare("path", path or "", "bag folder to write (must not exist or be empty)")
@@ -82,7 +83,10 @@ class RecorderNode(RigNode):
         self.record = self.given_record()
         self.learning: dict | None = None
         self.open(self.param("path"))
-        for key, kind in MESSAGE_TYPES.items():
+        # in process (the composed rig's lockstep runs): no subscriptions; the components
+        # hand it what they publish (``readers``, ``RigNode.tap``)
+        self.in_process = in_process
+        for key, kind in () if in_process else MESSAGE_TYPES.items():
             self.create_subscription(kind, key, lambda raw, key=key: self.on_message(key, raw),
                                      DATA_QOS, raw=True)
         self.create_service(Trigger, "~/stop", self.on_stop)
@@ -216,6 +220,11 @@ class RecorderNode(RigNode):
         self.record = config
         self.learning = None
         self.get_logger().info(f"run record learned from {sources}")
+
+    def readers(self) -> dict[str, Callable[[bytes], None]]:
+        """Per recorded topic (its resolved name), what takes its messages in process."""
+        return {self.writer.topic_names[key]: (lambda raw, key=key: self.on_message(key, raw))
+                for key in MESSAGE_TYPES}
 
     def on_message(self, key: str, raw: bytes) -> None:
         if self.writer.closed:  # a late message of a finished run: never in the next bag

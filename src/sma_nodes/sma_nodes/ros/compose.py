@@ -67,6 +67,24 @@ class ComposedRig(Rig):
                                             parameters[name], {topics.CLOCK: self.clock_topic},
                                             log_level=LoggingSeverity.WARN)
 
+    def records_in_process(self) -> bool:
+        """Lockstep: the recorder takes the components' messages as they publish them, not
+        through DDS (a third of the CPU of a step was its eight callbacks: benchmarks). Not in
+        real time, where the plant publishes from its timing thread."""
+        return self.mode == "lockstep"
+
+    def attach_recorder(self, recorder: RigNode) -> None:
+        if recorder.in_process:
+            for topic, reader in recorder.readers().items():
+                for node in self.components.values():
+                    node.tap(topic, reader)
+
+    def detach_recorder(self, recorder: RigNode) -> None:
+        if recorder.in_process:
+            for topic in recorder.readers():
+                for node in self.components.values():
+                    node.tap(topic, None)
+
     def close(self, failed: bool = False) -> None:
         if self.client is not None:
             for node in self.components.values():

@@ -178,6 +178,17 @@ class Rig:
             self._spawn(name, {**parameters[name], "executor": executor, "autostart": False},
                         module)
 
+    def records_in_process(self) -> bool:
+        """Whether the recorder takes the nodes' messages in process (``RigNode.tap``) rather
+        than through DDS: only where the nodes are components of this process."""
+        return False
+
+    def attach_recorder(self, recorder: RecorderNode) -> None:
+        """Connect a new recorder to the nodes (in process: ``ComposedRig``)."""
+
+    def detach_recorder(self, recorder: RecorderNode) -> None:
+        """Undo ``attach_recorder`` before the recorder goes."""
+
     def prioritise(self, parameters: dict[str, dict], priority: int, pid: bool) -> None:
         """Realtime node processes at ``priority``: every thread of the plant's (and the PID
         controller's, ``pid``) process just below the plant's timing thread, and their
@@ -538,8 +549,12 @@ class RigClient:
                 raise SmaError(f"controller refused the parameters {params}: {result.reason}")
 
     def peers(self) -> dict:
-        """Per node: (publishers, subscriptions) -> the endpoint count each must see."""
-        return PEERS
+        """Per node: (publishers, subscriptions) -> the endpoint count each must see; a
+        recorder in process (``Rig.attach_recorder``) is no DDS reader: one fewer on each."""
+        if self.recorder is None or not self.recorder.in_process:
+            return PEERS
+        return {name: ({topic: n - 1 for topic, n in writes.items()}, reads)
+                for name, (writes, reads) in PEERS.items()}
 
     def connected(self) -> bool:
         """Every node (and the recorder) sees every peer it needs, from its own side, and
@@ -587,6 +602,7 @@ class RigClient:
             self.status.clear()
             self.recorder = RecorderNode(
                 path=str(bag), run_config=self.describe(params), keep=True,
+                in_process=self.rig.records_in_process(),
                 namespace=self.rig.namespace, context=self.rig.context,
                 parameter_overrides=[Parameter("stamp", value=stamp)],
                 cli_args=["--ros-args", "-r", f"{topics.CLOCK}:={self.rig.clock_topic}"])
@@ -594,6 +610,7 @@ class RigClient:
             self.recorder.get_logger().set_level(LoggingSeverity.FATAL)
             self.recorder.bring_up()  # in this process: configured and activated at once
             self.executor.add_node(self.recorder)
+            self.rig.attach_recorder(self.recorder)
         else:
             self.recorder.begin(str(bag), self.describe(params))
         self.recorder.live = self.rig.live
@@ -766,6 +783,7 @@ class RigClient:
 
     def drop_recorder(self) -> None:
         self.recorder.close()  # the bag first, whatever becomes of the node
+        self.rig.detach_recorder(self.recorder)
         self.executor.remove_node(self.recorder)
         self.recorder.destroy_node()
         self.recorder = None
