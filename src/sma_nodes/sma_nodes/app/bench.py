@@ -197,7 +197,7 @@ def _optimiser_figures(log, quick: bool) -> dict:
     """``auto`` (the default) against the thesis's 8-start Nelder-Mead, side by side (issue 26
     item 4): the main job's optimisation (J1, 0.25 Hz x 5, seed 1, on the worker pool) with
     each, alternately, best of 3 (of 1 with ``--quick``); unless quick, the PID study with
-    each, one after the other."""
+    each, twice, alternating (best of 2 each)."""
     from sma_nodes.app.optimise import OptimiseSettings, run_optimisation
 
     config = RunConfig(SquareWave(0.25, 5), Gains())  # what `sma-rig main` optimises
@@ -221,14 +221,20 @@ def _optimiser_figures(log, quick: bool) -> dict:
         f"{figures['main_optimise_wall_s_nelder_mead']:.2f} s "
         f"({figures['main_optimise_runs_nelder_mead']} runs)")
     if not quick:
-        auto = run_study(method="auto")
-        nelder_mead = run_study(method="nelder-mead")
+        # auto, nelder-mead, nelder-mead, auto: a drift of the machine's speed over the four
+        # (the same study took 33-40 s minutes apart) falls on both alike; best of two each
+        studies: dict[str, list] = {m: [] for m in methods}
+        for method in (*methods, *reversed(methods)):
+            studies[method].append(run_study(method=method))
+        auto, nelder_mead = (min(studies[m], key=lambda r: r.wall_time_s) for m in methods)
         figures.update(study_wall_s=auto.wall_time_s, study_runs=auto.runs,
                        study_wall_s_nelder_mead=nelder_mead.wall_time_s,
                        study_runs_nelder_mead=nelder_mead.runs,
-                       study_auto_to_nelder_mead=auto.wall_time_s / nelder_mead.wall_time_s)
+                       study_auto_to_nelder_mead=auto.wall_time_s / nelder_mead.wall_time_s,
+                       study_walls_s={m: [r.wall_time_s for r in studies[m]] for m in methods})
         log(f"study: auto {auto.runs} runs in {auto.wall_time_s:.1f} s, 8-start nelder-mead "
-            f"{nelder_mead.runs} runs in {nelder_mead.wall_time_s:.1f} s")
+            f"{nelder_mead.runs} runs in {nelder_mead.wall_time_s:.1f} s (best of 2 each, "
+            "alternating)")
     return figures
 
 
