@@ -169,3 +169,34 @@ def test_a_prioritised_rig_runs_its_plant_and_controller_processes_fifo(domain, 
     for name in ("plant", "controller"):
         assert b"RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS" in environ[name], name
     assert b"RMW_FASTRTPS_PUBLICATION_MODE" not in environ["reference"]
+
+
+def test_a_failing_realtime_step_fails_the_run_at_once_and_names_why(domain, tmp_path,
+                                                                     monkeypatch):
+    """An exception inside the plant's timing thread (here the model's step, from its 100th
+    call on) ends the run as failed, naming the error, at once. Before, the thread died, the
+    run stayed "running" until the rig's timeout, and a prioritised process kept its
+    priority."""
+    from sma_nodes.core import Gains, Plant, RunConfig, Scheme, Step
+    from sma_nodes.errors import SmaError
+    from sma_nodes.ros.compose import ComposedRig
+
+    calls = {"n": 0}
+    step = Plant.step
+
+    def failing(self, *args):
+        calls["n"] += 1
+        if calls["n"] >= 100:
+            raise FloatingPointError("injected")
+        return step(self, *args)
+
+    monkeypatch.setattr(Plant, "step", failing)
+    config = RunConfig(Step(30.0), Gains(7.9383, 4.4434, 2.0528), Scheme("fd", dt=1e-3))
+    with ComposedRig(config, mode="realtime", timeout=60.0) as rig:
+        began = time.monotonic()
+        with pytest.raises(SmaError, match=r"realtime step \d+ failed: FloatingPointError: "
+                                           "injected"):
+            rig.run_realtime(bag=tmp_path / "run")
+        assert time.monotonic() - began < 15.0  # not the 30 s run, nor the 60 s timeout
+        plant = rig.components["plant"]
+        assert plant.state == "failed" and plant.thread is None

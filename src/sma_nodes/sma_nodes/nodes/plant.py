@@ -39,7 +39,14 @@ from sma_nodes.core.bench import Bench
 from sma_nodes.core.timing import TIMINGS, PeriodStats, sleep_until
 from sma_nodes.errors import ParameterError
 from sma_nodes.nodes import config
-from sma_nodes.nodes.base import DATA_QOS, RigNode, float64_of, run, set_thread_priority
+from sma_nodes.nodes.base import (
+    DATA_QOS,
+    JobStopped,
+    RigNode,
+    float64_of,
+    run,
+    set_thread_priority,
+)
 
 
 class PlantNode(RigNode):
@@ -357,11 +364,21 @@ class PlantNode(RigNode):
         if refused:
             self.warn_once("priority", f"SCHED_FIFO priority {priority} refused ({refused}): "
                            "normal scheduling")
-        while not self.halt.is_set() and self.state == "running":
-            sleep_until(self.stats.deadline(self.k + 1))
-            if self.halt.is_set():
-                return
-            self.realtime_step()
+        try:
+            while not self.halt.is_set() and self.state == "running":
+                sleep_until(self.stats.deadline(self.k + 1))
+                if self.halt.is_set():
+                    return
+                self.realtime_step()
+        except JobStopped:  # a signal while publishing was held back: the node is stopping
+            return
+        except Exception as error:  # whatever ends the thread ends the run, named: a dead
+            # thread left the run "running" (and the process at its realtime priority) until
+            # the rig's timeout
+            message = (f"realtime step {self.k + 1} failed: "
+                       f"{type(error).__name__}: {error}")
+            self.get_logger().error(message)
+            self.stop_run("failed", message)
 
     def publish_realtime_sample(self) -> None:
         self.sample_ns = time.monotonic_ns()
