@@ -114,3 +114,28 @@ def test_optimiser_graph_backend_on_a_composed_rig_finds_the_in_process_optimum(
     assert (composed.x.tolist(), composed.cost, composed.evaluations) == (
         local.x.tolist(), local.cost, local.evaluations)
     assert len(sorted(tmp_path.glob("optimise_*/evaluation_*"))) == composed.evaluations
+
+
+def test_a_composed_realtime_recorder_takes_every_sample_in_process_in_time_order(domain,
+                                                                                 tmp_path):
+    """In real time the composed recorder takes in process too, from the plant's timing
+    thread and the executor alike: every sample the plant sent (``steps``, the sample 0 as
+    well) is in the bag once, with the controller's answers and the flowing current, and the
+    receipt times come in order."""
+    from sma_nodes.core import Scheme
+
+    config = RunConfig(Step(1.0), Gains(7.9383, 4.4434, 2.0528), Scheme("fd", dt=1e-3))
+    with ComposedRig(config, mode="realtime", timeout=30.0) as rig:
+        stats = rig.run_realtime(bag=tmp_path / "run")["realtime"]
+        assert rig.client.recorder.in_process
+    messages = _messages(tmp_path / "run")
+    assert len(messages["contraction"]) == len(messages["wire/contraction"]) == (
+        stats["steps"] + 1)
+    assert len(messages["wire/current"]) == stats["steps"]
+    assert len(messages["current"]) >= stats["answered"]
+    from mcap.reader import make_reader
+
+    with open(next((tmp_path / "run").glob("*.mcap")), "rb") as file:  # in the file's order
+        times = [m.log_time for _, _, m in make_reader(file).iter_messages(
+            log_time_order=False)]
+    assert len(times) == sum(map(len, messages.values())) and times == sorted(times)

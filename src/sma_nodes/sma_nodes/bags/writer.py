@@ -12,9 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Writing a run as a rosbag2 bag folder with the ``mcap`` library (profile ``ros2``,
-``ros2msg`` schemas, ``cdr`` messages, the offered QoS in each channel's metadata, the run's
-configuration as an MCAP metadata record); every chunk written through to disk."""
+"""Writing a run as a rosbag2 bag folder (profile ``ros2``, ``ros2msg`` schemas, ``cdr``
+messages, the offered QoS in each channel's metadata, the run's configuration as an MCAP
+metadata record); every chunk written through to disk. The MCAP is the ``mcap`` library's to
+the byte, written by ``bags.mcap_writer.LeanWriter`` (why: there)."""
 
 from __future__ import annotations
 
@@ -23,9 +24,9 @@ import os
 from pathlib import Path
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
 from sma_nodes import __version__, topics
+from sma_nodes.bags.mcap_writer import LeanWriter
 from sma_nodes.bags.metadata import (
     CHUNK_BYTES,
     RUN_METADATA,
@@ -62,7 +63,7 @@ def encode_clock(t_ns: np.ndarray) -> list[bytes]:
 class WriteThrough:
     """A file that hands every write to the OS at once (no user-space buffer): a recorder
     killed with SIGKILL then loses only the chunk it was filling, never a written one. Not a
-    ``RawIOBase``, so that the mcap writer does not wrap it in a buffer again. Created with
+    ``RawIOBase``, so that no writer wraps it in a buffer again. Created with
     O_EXCL: an existing file is never overwritten."""
 
     def __init__(self, path: Path) -> None:
@@ -107,8 +108,7 @@ class BagWriter:
         self.folder, self.file_path = bag_paths(path)
         create_folder(self.folder)
         self._file = WriteThrough(self.file_path)
-        self._writer = Writer(self._file, chunk_size=chunk_size,
-                              compression=CompressionType.ZSTD)
+        self._writer = LeanWriter(self._file, chunk_size=chunk_size)
         self._writer.start(profile="ros2", library=f"sma_nodes {__version__}")
         schema_ids = {name: self._writer.register_schema(name=name, encoding="ros2msg",
                                                          data=text.encode())

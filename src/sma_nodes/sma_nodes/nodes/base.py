@@ -23,13 +23,14 @@ cleanly on SIGINT and SIGTERM with either executor."""
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import os
 import signal
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -252,6 +253,7 @@ class RigNode(LifecycleNode):
         self.stopping: rclpy.task.Future | None = None  # completed by SIGINT/SIGTERM (_main)
         self.last_endpoints: dict | None = None  # the endpoints of the last status
         self.held_back = 0  # data writes held back by a subscriber a whole history behind
+        self.later: deque[tuple[str, str]] = deque()  # warnings for the next tick (warn_later)
         self.taps: dict[Any, list[Callable[[bytes], None]]] = {}  # publisher -> readers here
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
@@ -396,6 +398,8 @@ class RigNode(LifecycleNode):
         def work() -> None:
             self.validate(self.current_values())
             self.on_configure_node()
+            # the first caller lookup of rclpy's logger (``warn_later``) here, not in a run
+            inspect.getframeinfo(inspect.currentframe())
 
         return self._transition("configure", work, "inactive")
 
@@ -546,6 +550,15 @@ class RigNode(LifecycleNode):
             self.warned.add(kind)
             self.get_logger().warning(f"{message} (reported once)")
 
+    def warn_later(self, kind: str, message: str) -> None:
+        """``warn_once`` from a thread that must not wait (the plant's timing thread): logged
+        at the executor's next tick. rclpy's logger looks up its caller's source file at every
+        message (``inspect``); the first lookup in a process walks every loaded module, 60-75
+        ms measured: one overrun warning logged from the timing thread stalled a realtime run
+        that long (70 deadlines missed for one)."""
+        if kind not in self.warned:
+            self.later.append((kind, message))
+
     def set_state(self, state: str, detail: str = "", **extra: Any) -> None:
         """The state and what goes with it (``extra``), repeated in every status until the
         next change: the status topic keeps one message, so a subscriber that misses the
@@ -660,6 +673,8 @@ class RigNode(LifecycleNode):
             # a node removed from an events executor and destroyed (the rig's recorder, after
             # each run) may still get one timer event that was already queued
             return
+        while self.later:
+            self.warn_once(*self.later.popleft())
         if self.state != "running":
             self.publish_status()
         sweep(self)

@@ -362,7 +362,7 @@ class PlantNode(RigNode):
         priority = self.param("priority")
         refused = set_thread_priority(priority) if priority else None
         if refused:
-            self.warn_once("priority", f"SCHED_FIFO priority {priority} refused ({refused}): "
+            self.warn_later("priority", f"SCHED_FIFO priority {priority} refused ({refused}): "
                            "normal scheduling")
         try:
             while not self.halt.is_set() and self.state == "running":
@@ -400,7 +400,7 @@ class PlantNode(RigNode):
         elapsed = now - self.stats.last_ns
         skipped = self.stats.step(now, self.stats.deadline(self.k + 1), not self.answer_due)
         if skipped:
-            self.warn_once("overrun", f"step {self.k + 1} ran {skipped} period(s) late: "
+            self.warn_later("overrun", f"step {self.k + 1} ran {skipped} period(s) late: "
                            "deadlines missed (counted in the status)")
         self.publish_data(self.wire_pubs[topics.WIRE_CURRENT],
                           topics.float64_payload(self.current))

@@ -33,6 +33,7 @@ from sma_nodes.nodes.plant import PlantNode
 from sma_nodes.nodes.reference import ReferenceNode
 from sma_nodes.ros.rig import Rig
 
+RECORD_IN_PROCESS_REALTIME = True
 COMPONENTS = {"plant": PlantNode, "controller": ControllerNode, "reference": ReferenceNode}
 
 
@@ -68,10 +69,9 @@ class ComposedRig(Rig):
                                             log_level=LoggingSeverity.WARN)
 
     def records_in_process(self) -> bool:
-        """Lockstep: the recorder takes the components' messages as they publish them, not
-        through DDS (a third of the CPU of a step was its eight callbacks: benchmarks). Not in
-        real time, where the plant publishes from its timing thread."""
-        return self.mode == "lockstep"
+        """The recorder takes the components' messages as they publish them, not through DDS
+        (RECORD_IN_PROCESS_REALTIME: in real time too)."""
+        return self.mode == "lockstep" or RECORD_IN_PROCESS_REALTIME
 
     def attach_recorder(self, recorder: RigNode) -> None:
         if recorder.in_process:
