@@ -267,14 +267,18 @@ def tighten(files, workers: int = 1, report=print) -> dict:
     items = []
     for k, entry in enumerate(table["cases"]):
         index = names.index(entry["name"])
-        lower = [r for r in found.get(index, []) if r["cost"] < entry["raw_cost"]]
+        # lower by more than rounding (1e-9 relative): a result at the same optimum is no
+        # better, and its entry keeps who found it first
+        lower = [r for r in found.get(index, [])
+                 if r["cost"] < entry["raw_cost"] - 1e-9 * abs(entry["raw_cost"])]
         if lower:
             items.append((k, index, min(lower, key=lambda r: r["cost"])))
     with RunPool(workers) as pool:
         polished = list(pool.map(_polish_found, [(index, top) for _, index, top in items]))
-    for (k, _, top), (x, cost) in zip(items, polished):
+    for (k, _, top), (x, cost, scale) in zip(items, polished):
         entry = table["cases"][k]
-        scale = top["e_n"] / top["cost"]
+        if not cost < entry["raw_cost"]:  # its point, run again, is not lower after all
+            continue
         report(f"  {entry['name']:32s} e_n {entry['e_n']:.8g} -> {cost * scale:.8g} "
                f"({top['method']} {top['seed']}, {top['source']})")
         entry.update({"e_n": float(cost * scale), "raw_cost": float(cost),
@@ -289,14 +293,18 @@ def tighten(files, workers: int = 1, report=print) -> dict:
     return table
 
 
-def _polish_found(item) -> tuple[list[float], float]:
+def _polish_found(item) -> tuple[list[float], float, float]:
+    """A recorded search's point, run again (its cost as today's model gives it, not as the
+    file says) and polished: (point, raw cost, the factor that makes it e_n)."""
     index, top = item
     case = CASES[index]
-    raw, _ = case.objective()
-    polished = polish(raw, case.config().space(), np.array(top["x"]), top["cost"], 2000)
-    if polished.cost < top["cost"]:
-        return polished.x.tolist(), polished.cost
-    return top["x"], top["cost"]
+    raw, scale = case.objective()
+    x = np.array(top["x"])
+    cost = raw(x)
+    polished = polish(raw, case.config().space(), x, cost, 2000)
+    if polished.cost < cost:
+        return polished.x.tolist(), polished.cost, scale
+    return x.tolist(), cost, scale
 
 
 def main(argv=None) -> int:

@@ -116,18 +116,17 @@ def test_optimiser_graph_backend_on_a_composed_rig_finds_the_in_process_optimum(
     assert len(sorted(tmp_path.glob("optimise_*/evaluation_*"))) == composed.evaluations
 
 
-def test_a_composed_realtime_recorder_takes_every_sample_in_process_in_time_order(domain,
-                                                                                 tmp_path):
-    """In real time the composed recorder takes in process too, from the plant's timing
-    thread and the executor alike: every sample the plant sent (``steps``, the sample 0 as
-    well) is in the bag once, with the controller's answers and the flowing current, and the
-    receipt times come in order."""
+def test_a_composed_realtime_recorder_takes_every_sample_in_time_order(domain, tmp_path):
+    """In real time the composed recorder reads through DDS (the plant publishes from its
+    timing thread): every sample the plant sent (``steps``, the sample 0 as well) is in the
+    bag once, with the controller's answers and the flowing current, and the receipt times
+    come in order in the file."""
     from sma_nodes.core import Scheme
 
     config = RunConfig(Step(1.0), Gains(7.9383, 4.4434, 2.0528), Scheme("fd", dt=1e-3))
     with ComposedRig(config, mode="realtime", timeout=30.0) as rig:
         stats = rig.run_realtime(bag=tmp_path / "run")["realtime"]
-        assert rig.client.recorder.in_process
+        assert not rig.client.recorder.in_process
     messages = _messages(tmp_path / "run")
     assert len(messages["contraction"]) == len(messages["wire/contraction"]) == (
         stats["steps"] + 1)

@@ -1,6 +1,7 @@
 """The lean MCAP writer writes, byte for byte, what the ``mcap`` library's ``Writer`` writes for
 the same calls: random sequences of schemas, channels, messages (times out of order too) and
-metadata, with chunks small enough to close often; and a real bag through ``BagWriter``."""
+metadata, with chunks small enough to close often; and a real bag through ``BagWriter``. After
+a failed write it writes nothing more."""
 
 import io
 
@@ -17,6 +18,7 @@ call = st.one_of(
     st.tuples(st.just("metadata"), st.text(max_size=8),
               st.dictionaries(st.text(max_size=5), st.text(max_size=5), max_size=3)),
     st.tuples(st.just("channel"), st.text(max_size=12)),
+    st.tuples(st.just("schema"), st.text(max_size=12)),
 )
 
 
@@ -32,8 +34,10 @@ def _write(writer, calls) -> None:
             writer.add_message(channels[which % len(channels)], t, data, t + 1, sequence)
         elif item[0] == "metadata":
             writer.add_metadata(item[1], item[2])
+        elif item[0] == "schema":
+            schemas.append(writer.register_schema(item[1], "ros2msg", item[1].encode()))
         else:
-            channels.append(writer.register_channel(item[1], "cdr", schemas[0]))
+            channels.append(writer.register_channel(item[1], "cdr", schemas[-1]))
     writer.finish()
 
 
@@ -84,3 +88,38 @@ def test_a_run_written_by_bag_writer_is_the_bag_the_mcap_library_writes(tmp_path
     monkeypatch.setattr(bag_writer, "LeanWriter", lambda stream, chunk_size: Writer(
         stream, chunk_size=chunk_size, compression=CompressionType.ZSTD))
     assert ours == record(tmp_path / "library" / "run")
+
+
+class _FullDisk(io.BytesIO):
+    """A stream that takes ``room`` bytes, then fails as a full disk does."""
+
+    def __init__(self, room: int) -> None:
+        super().__init__()
+        self.room = room
+
+    def write(self, data) -> int:
+        if self.tell() + len(data) > self.room:
+            raise OSError(28, "No space left on device")
+        return super().write(data)
+
+
+def test_after_a_failed_write_the_lean_writer_writes_nothing_more():
+    """A full disk mid-run: the failing write raises, and so does every later call (a
+    message, metadata, the finish), with the same error and no byte more in the file: the
+    file ends where it tore, for ``sma-rig bag recover``."""
+    import pytest
+
+    stream = _FullDisk(5000)
+    writer = LeanWriter(stream, chunk_size=1024)
+    writer.start(profile="ros2", library="test")
+    channel = writer.register_channel("/t", "cdr", writer.register_schema("s", "ros2msg", b""))
+    with pytest.raises(OSError) as failed:
+        for k in range(10_000):
+            writer.add_message(channel, k, bytes(12), k, k)
+    size = stream.tell()
+    for call in (lambda: writer.add_message(channel, 1, bytes(12), 1),
+                 lambda: writer.add_metadata("m", {}), writer.finish):
+        with pytest.raises(OSError) as again:
+            call()
+        assert again.value is failed.value
+    assert stream.tell() == size and size <= 5000

@@ -77,14 +77,27 @@ class LeanWriter:
         # ``zstandard.compress`` (what the library calls) with its context kept: a new one
         # per chunk was 0.6 of the 1 ms a chunk took to compress
         self.compressor = zstandard.ZstdCompressor(level=3)
+        self.broken: OSError | None = None  # a write failed: the file ends there
 
     # -- records outside the chunks
 
+    def _write(self, data: bytes) -> None:
+        """Every byte goes through here. After a failed write (disk full) the file is torn
+        where it failed, and every later call raises the same error: nothing is written
+        after a torn record (``sma-rig bag recover`` rebuilds what was written)."""
+        if self.broken is not None:
+            raise self.broken
+        try:
+            self.stream.write(data)
+        except OSError as error:
+            self.broken = error
+            raise
+
     def _flush(self) -> None:
-        self.stream.write(self.builder.end())
+        self._write(self.builder.end())
 
     def start(self, profile: str = "", library: str = "") -> None:
-        self.stream.write(MAGIC)
+        self._write(MAGIC)
         Header(profile, library).write(self.builder)
         self._flush()
 
@@ -123,6 +136,8 @@ class LeanWriter:
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int = 0) -> None:
+        if self.broken is not None:
+            raise self.broken
         if self.message_count == 0 or log_time < self.message_start:
             self.message_start = log_time
         if log_time > self.message_end:
@@ -171,7 +186,7 @@ class LeanWriter:
             parts += [_INDEX.pack(Opcode.MESSAGE_INDEX, 6 + len(body), channel_id, len(body)),
                       body]
             position += _INDEX.size + len(body)
-        self.stream.write(b"".join(parts))
+        self._write(b"".join(parts))
         self.chunk_indexes.append(ChunkIndex(
             message_start_time=chunk.message_start_time,
             message_end_time=chunk.message_end_time, chunk_start_offset=chunk_offset,
@@ -219,8 +234,8 @@ class LeanWriter:
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4,
                                      summary_start if data else 0, offset_start),
                          zlib.crc32(data))
-        self.stream.write(data)
+        self._write(data)
         Footer(summary_start=summary_start if data else 0, summary_offset_start=offset_start,
                summary_crc=crc).write(self.builder)
         self._flush()
-        self.stream.write(MAGIC)
+        self._write(MAGIC)

@@ -471,12 +471,13 @@ class RigNode(LifecycleNode):
         while True:
             try:
                 publisher.publish(payload)
-                for reader in self.taps.get(publisher, ()):
-                    reader(payload)
-                return
             except RuntimeError:
                 if not self.context.ok():
                     raise
+            else:
+                for reader in self.taps.get(publisher, ()):  # outside the try: a reader's
+                    reader(payload)  # error is its own, never a reason to publish again
+                return
             if held is None:
                 held = time.monotonic()
                 self.held_back += 1

@@ -350,7 +350,7 @@ class PlantNode(RigNode):
         self.stats.begin(time.monotonic_ns())
         self.publish_realtime_sample()
         if self.param("timing") == "timer":
-            self.timer = self.create_timer(self.period_ns * 1e-9, self.realtime_step,
+            self.timer = self.create_timer(self.period_ns * 1e-9, self.guarded_step,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             self.halt.clear()
@@ -363,18 +363,25 @@ class PlantNode(RigNode):
         refused = set_thread_priority(priority) if priority else None
         if refused:
             self.warn_later("priority", f"SCHED_FIFO priority {priority} refused ({refused}): "
-                           "normal scheduling")
+                            "normal scheduling")
         try:
             while not self.halt.is_set() and self.state == "running":
                 sleep_until(self.stats.deadline(self.k + 1))
                 if self.halt.is_set():
                     return
-                self.realtime_step()
+                self.guarded_step()
         except JobStopped:  # a signal while publishing was held back: the node is stopping
             return
-        except Exception as error:  # whatever ends the thread ends the run, named: a dead
-            # thread left the run "running" (and the process at its realtime priority) until
-            # the rig's timeout
+
+    def guarded_step(self) -> None:
+        """``realtime_step`` (timing thread or timer); whatever it raises but a stop
+        (``JobStopped``) ends the run as failed, named: a dead timing thread left the run
+        "running", and the process at its realtime priority, until the rig's timeout."""
+        try:
+            self.realtime_step()
+        except JobStopped:
+            raise
+        except Exception as error:
             message = (f"realtime step {self.k + 1} failed: "
                        f"{type(error).__name__}: {error}")
             self.get_logger().error(message)
@@ -401,7 +408,7 @@ class PlantNode(RigNode):
         skipped = self.stats.step(now, self.stats.deadline(self.k + 1), not self.answer_due)
         if skipped:
             self.warn_later("overrun", f"step {self.k + 1} ran {skipped} period(s) late: "
-                           "deadlines missed (counted in the status)")
+                            "deadlines missed (counted in the status)")
         self.publish_data(self.wire_pubs[topics.WIRE_CURRENT],
                           topics.float64_payload(self.current))
         self.plant.step(self.current, elapsed * 1e-9)

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import sys
-import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -87,7 +86,6 @@ class RecorderNode(RigNode):
         # in process (the composed rig's lockstep runs): no subscriptions; the components
         # hand it what they publish (``readers``, ``RigNode.tap``)
         self.in_process = in_process
-        self.taking = threading.Lock()  # in process: one message at a time (``readers``)
         for key, kind in () if in_process else MESSAGE_TYPES.items():
             self.create_subscription(kind, key, lambda raw, key=key: self.on_message(key, raw),
                                      DATA_QOS, raw=True)
@@ -224,16 +222,10 @@ class RecorderNode(RigNode):
         self.get_logger().info(f"run record learned from {sources}")
 
     def readers(self) -> dict[str, Callable[[bytes], None]]:
-        """Per recorded topic (its resolved name), what takes its messages in process: from
-        any thread (in real time the plant publishes from its timing thread), one at a time,
-        so that the bag's receipt times come in order."""
-        def reader(key: str) -> Callable[[bytes], None]:
-            def take(raw: bytes) -> None:
-                with self.taking:
-                    self.on_message(key, raw)
-            return take
-
-        return {self.writer.topic_names[key]: reader(key) for key in MESSAGE_TYPES}
+        """Per recorded topic (its resolved name), what takes its messages in process (from
+        the thread that spins this node: the composed rig's lockstep runs)."""
+        return {self.writer.topic_names[key]: (lambda raw, key=key: self.on_message(key, raw))
+                for key in MESSAGE_TYPES}
 
     def on_message(self, key: str, raw: bytes) -> None:
         if self.writer.closed:  # a late message of a finished run: never in the next bag

@@ -33,7 +33,6 @@ from sma_nodes.nodes.plant import PlantNode
 from sma_nodes.nodes.reference import ReferenceNode
 from sma_nodes.ros.rig import Rig
 
-RECORD_IN_PROCESS_REALTIME = True
 COMPONENTS = {"plant": PlantNode, "controller": ControllerNode, "reference": ReferenceNode}
 
 
@@ -69,15 +68,21 @@ class ComposedRig(Rig):
                                             log_level=LoggingSeverity.WARN)
 
     def records_in_process(self) -> bool:
-        """The recorder takes the components' messages as they publish them, not through DDS
-        (RECORD_IN_PROCESS_REALTIME: in real time too)."""
-        return self.mode == "lockstep" or RECORD_IN_PROCESS_REALTIME
+        """Lockstep: the recorder takes the components' messages as they publish them, not
+        through DDS (side by side: 6,290-6,400 -> 7,160-7,440 steps/s). Everything then runs
+        in the executor's one thread. Not in real time, where the plant publishes from its
+        timing thread: the bag's work would run there, and it answered no more samples in
+        time (measured: 99.49-99.77 % against 99.60-99.72 %)."""
+        return self.mode == "lockstep"
 
     def attach_recorder(self, recorder: RigNode) -> None:
         if recorder.in_process:
             for topic, reader in recorder.readers().items():
-                for node in self.components.values():
-                    node.tap(topic, reader)
+                found = [name for name, node in self.components.items()
+                         if node.tap(topic, reader)]
+                if len(found) != 1:  # a remapping the recorder does not know of
+                    raise SmaError(f"the composed recorder's topic {topic} is published by "
+                                   f"{found or 'no component'}: expected one")
 
     def detach_recorder(self, recorder: RigNode) -> None:
         if recorder.in_process:
