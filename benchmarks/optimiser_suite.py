@@ -234,9 +234,7 @@ def _polish_best(item) -> dict:
     raw, scale = case.objective()
     space = case.config().space()
     top = min(found, key=lambda f: f["cost"])
-    polished = polish(raw, space, np.array(top["x"]), top["cost"], 2000)
-    x, cost = (polished.x, polished.cost) if polished.cost < top["cost"] else (
-        np.array(top["x"]), top["cost"])
+    x, cost = _polished(raw, space, np.array(top["x"]), top["cost"])
     by = sorted({f"{f['method']} {f['seed']}" for f in found
                  if f["cost"] <= top["cost"] * (1 + 1e-9)})
     per_method = {m: min(f["cost"] for f in found if f["method"] == m) * scale
@@ -300,11 +298,15 @@ def _polish_found(item) -> tuple[list[float], float, float]:
     case = CASES[index]
     raw, scale = case.objective()
     x = np.array(top["x"])
-    cost = raw(x)
-    polished = polish(raw, case.config().space(), x, cost, 2000)
-    if polished.cost < cost:
-        return polished.x.tolist(), polished.cost, scale
+    x, cost = _polished(raw, case.config().space(), x, raw(x))
     return x.tolist(), cost, scale
+
+
+def _polished(raw, space, x: np.ndarray, cost: float) -> tuple[np.ndarray, float]:
+    """``x`` (of cost ``cost``) polished by restarted Nelder-Mead (2,000 runs), or ``x``
+    itself where the polish found nothing lower."""
+    polished = polish(raw, space, x, cost, 2000)
+    return (polished.x, polished.cost) if polished.cost < cost else (x, cost)
 
 
 def main(argv=None) -> int:

@@ -30,7 +30,7 @@ import signal
 import sys
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -253,7 +253,7 @@ class RigNode(LifecycleNode):
         self.stopping: rclpy.task.Future | None = None  # completed by SIGINT/SIGTERM (_main)
         self.last_endpoints: dict | None = None  # the endpoints of the last status
         self.held_back = 0  # data writes held back by a subscriber a whole history behind
-        self.later: deque[tuple[str, str]] = deque()  # warnings for the next tick (warn_later)
+        self.later: dict[str, str] = {}  # kind -> warning, for the next tick (warn_later)
         self.taps: dict[Any, list[Callable[[bytes], None]]] = {}  # publisher -> readers here
         self.status_pub = self.create_publisher(String, "~/status", STATUS_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
@@ -557,8 +557,8 @@ class RigNode(LifecycleNode):
         message (``inspect``); the first lookup in a process walks every loaded module, 60-75
         ms measured: one overrun warning logged from the timing thread stalled a realtime run
         that long (70 deadlines missed for one)."""
-        if kind not in self.warned:
-            self.later.append((kind, message))
+        if kind not in self.warned:  # one entry a kind however often it comes (every step)
+            self.later.setdefault(kind, message)
 
     def set_state(self, state: str, detail: str = "", **extra: Any) -> None:
         """The state and what goes with it (``extra``), repeated in every status until the
@@ -674,8 +674,8 @@ class RigNode(LifecycleNode):
             # a node removed from an events executor and destroyed (the rig's recorder, after
             # each run) may still get one timer event that was already queued
             return
-        while self.later:
-            self.warn_once(*self.later.popleft())
+        while self.later:  # popitem: the timing thread may add one meanwhile
+            self.warn_once(*self.later.popitem())
         if self.state != "running":
             self.publish_status()
         sweep(self)
